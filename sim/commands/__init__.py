@@ -1,0 +1,1 @@
+"""Subcommands of the ``deltaservo`` CLI, one module each (see :mod:`deltaservo.sim.cli`)."""
