@@ -1,0 +1,218 @@
+"""One-axis incremental encoder input: synchroniser, glitch filter, x4 decoder, index latch, edge timer."""
+
+from amaranth import *
+from amaranth.lib import wiring
+from amaranth.lib.cdc import FFSynchronizer
+from amaranth.lib.wiring import In, Out
+
+__all__ = ["QuadratureDecoder", "FILTER_WIDTH", "SETTLE_CYCLES"]
+
+#: Width of the ``filter_cycles`` input (filter length 0..255 clocks).
+FILTER_WIDTH = 8
+#: Clocks after reset during which the filtered levels follow the synchronised pins without counting.
+SETTLE_CYCLES = 3
+
+
+def _check_width(name, value, minimum):
+    if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, not {value!r}")
+
+
+class QuadratureDecoder(wiring.Component):
+    """x4 quadrature decoder for one encoder axis, with glitch filter, error counters, index latch and
+    edge timing for low-speed (T method) velocity.
+
+    Parameters
+    ----------
+    position_width : int >= 2, default 32
+        Width of ``position`` and ``index_position``. The servo core uses the default; smaller widths
+        exist so that the wrap-around can be exercised in simulation with the very same logic.
+    timer_width : int >= 2, default 32
+        Width of ``edge_period_cycles`` and ``edge_age_cycles``.
+    error_count_width : int >= 2, default 16
+        Width of ``illegal_count`` and ``glitch_count``.
+
+    Inputs
+    ------
+    a, b, index : 1 bit
+        Raw asynchronous encoder pins, each resynchronised by 2 flip-flops.
+    filter_cycles : unsigned 8 bit, clocks
+        A synchronised input level that differs from the accepted level must be seen on
+        ``max(filter_cycles, 1)`` consecutive clocks to be accepted; 0 and 1 both mean "filter off"
+        (every synchronised change is accepted on the next clock). A change that reverts before it
+        is accepted is a glitch: rejected and counted. May be changed at any time.
+    index_arm : 1 bit, pulse
+        Arm the index latch: sets ``index_armed``, clears ``index_latched``. An index edge in the
+        same clock is not latched.
+    clear : 1 bit, pulse
+        Zero ``illegal_count``/``glitch_count`` and the sticky flags. Events in the same clock are
+        counted after the clear (none is lost).
+
+    Outputs (all registered)
+    ------------------------
+    position : signed(position_width), counts, reset 0
+        x4 count; A leading B counts up; wraps modulo 2**position_width.
+    illegal_count : unsigned(error_count_width), reset 0
+        Clocks in which both filtered phases changed together (not counted as motion; the decoder
+        resynchronises to the new state). Saturates at all ones.
+    glitch_count : unsigned(error_count_width), reset 0
+        Rejected changes, summed over A, B and index (up to 3 per clock). Saturates at all ones.
+    illegal_flag, glitch_flag : 1 bit, sticky, reset 0
+        Set together with the first increment of the matching counter, cleared by ``clear``.
+    index_armed : 1 bit, reset 0
+        Set by ``index_arm``, cleared by the next accepted rising index edge.
+    index_latched : 1 bit, sticky, reset 0
+        Set when that edge was latched; cleared by ``index_arm``.
+    index_position : signed(position_width), counts, reset 0
+        ``position`` as it reads on the clock ``index_latched`` rises (a count edge accepted in the
+        same clock as the index edge is included).
+    edge_period_cycles : unsigned(timer_width), clocks, reset all ones
+        Clocks between the last two counted edges. All ones = saturated or fewer than two edges
+        since reset.
+    edge_age_cycles : unsigned(timer_width), clocks, reset all ones
+        Clocks since the last counted edge: 0 on the clock ``position`` shows the edge, then +1
+        per clock, saturating at all ones (= also "no edge since reset"). Illegal transitions do
+        not touch either timer.
+    direction : 1 bit, reset 0
+        1 = the last counted edge counted up.
+
+    Timing
+    ------
+    Latency: a pin change sampled by rising clock edge 1 is in ``position`` (and in every output
+    above) after edge ``2 + max(filter_cycles, 1)``: 2 synchroniser stages, then the filter.
+    After reset the filtered levels load the pin levels for ``SETTLE_CYCLES`` clocks without
+    counting, so an encoder resting at any state does not produce a count or an illegal transition.
+
+    Maximum count rate: one edge per clock. With pins synchronous to the clock, a stream whose
+    A and B edges are at least 1 clock apart and whose phases each hold every level for at least
+    ``max(filter_cycles, 1)`` clocks is counted without loss, i.e. a uniform quadrature stream up
+    to ``f_clk / max(1, ceil(filter_cycles / 2))`` edges/s (50 M edges/s at 50 MHz, filter off).
+    For truly asynchronous pins allow one clock of sampling uncertainty on each: A-to-B edge
+    spacing >= 2 clocks and levels >= ``filter_cycles + 1`` clocks, i.e. up to
+    ``f_clk / max(2, ceil((filter_cycles + 1) / 2))`` edges/s (25 M edges/s at 50 MHz, filter off
+    or ``filter_cycles <= 3``).
+    """
+
+    def __init__(self, position_width=32, *, timer_width=32, error_count_width=16):
+        _check_width("position_width", position_width, 2)
+        _check_width("timer_width", timer_width, 2)
+        _check_width("error_count_width", error_count_width, 2)
+        self._position_width = position_width
+        self._timer_width = timer_width
+        self._error_count_width = error_count_width
+        super().__init__({
+            "a": In(1),
+            "b": In(1),
+            "index": In(1),
+            "filter_cycles": In(FILTER_WIDTH),
+            "index_arm": In(1),
+            "clear": In(1),
+            "position": Out(signed(position_width)),
+            "illegal_count": Out(error_count_width),
+            "glitch_count": Out(error_count_width),
+            "illegal_flag": Out(1),
+            "glitch_flag": Out(1),
+            "index_armed": Out(1),
+            "index_latched": Out(1),
+            "index_position": Out(signed(position_width)),
+            "edge_period_cycles": Out(timer_width, init=(1 << timer_width) - 1),
+            "edge_age_cycles": Out(timer_width, init=(1 << timer_width) - 1),
+            "direction": Out(1),
+        })
+
+    @property
+    def position_width(self):
+        return self._position_width
+
+    @property
+    def timer_width(self):
+        return self._timer_width
+
+    @property
+    def error_count_width(self):
+        return self._error_count_width
+
+    def elaborate(self, platform):
+        m = Module()
+
+        pins = Signal(3)
+        m.submodules.sync_pins = FFSynchronizer(Cat(self.a, self.b, self.index), pins, stages=2)
+
+        # Until the synchronisers hold real pin levels, load them into the filter without counting.
+        settle = Signal(range(SETTLE_CYCLES + 1))
+        settling = Signal()
+        m.d.comb += settling.eq(settle != SETTLE_CYCLES)
+        with m.If(settling):
+            m.d.sync += settle.eq(settle + 1)
+
+        level = Signal(3)       # accepted (filtered) levels of A, B, index
+        accept = Signal(3)      # the accepted level flips at this clock edge
+        glitch = Signal(3)      # a pending change reverted before acceptance
+        for k in range(3):
+            count = Signal(FILTER_WIDTH, name=f"filter_count_{k}")
+            differs = pins[k] != level[k]
+            m.d.comb += [
+                accept[k].eq(~settling & differs & (count + 1 >= self.filter_cycles)),
+                glitch[k].eq(~settling & ~differs & (count != 0)),
+            ]
+            with m.If(settling | accept[k] | ~differs):
+                m.d.sync += count.eq(0)
+            with m.Else():
+                m.d.sync += count.eq(count + 1)
+            with m.If(settling):
+                m.d.sync += level[k].eq(pins[k])
+            with m.Elif(accept[k]):
+                m.d.sync += level[k].eq(~level[k])
+
+        acc_a, acc_b, acc_index = accept[0], accept[1], accept[2]
+        step = Signal()
+        illegal = Signal()
+        up = Signal()
+        m.d.comb += [
+            step.eq(acc_a ^ acc_b),
+            illegal.eq(acc_a & acc_b),
+            # A changing to differ from B, or B changing to equal A, is a step up (A leads B).
+            up.eq(acc_a ^ level[0] ^ level[1]),
+        ]
+
+        position_next = Signal(signed(self._position_width))
+        m.d.comb += position_next.eq(Mux(step, self.position + Mux(up, 1, -1), self.position))
+        m.d.sync += self.position.eq(position_next)
+        with m.If(step):
+            m.d.sync += self.direction.eq(up)
+
+        # Edge timer: one saturating incrementer feeds both the age and the period capture.
+        age_saturated = self.edge_age_cycles.all()
+        age_plus_one = Signal(self._timer_width)
+        m.d.comb += age_plus_one.eq(self.edge_age_cycles + ~age_saturated)
+        with m.If(step):
+            m.d.sync += [
+                self.edge_period_cycles.eq(age_plus_one),
+                self.edge_age_cycles.eq(0),
+            ]
+        with m.Else():
+            m.d.sync += self.edge_age_cycles.eq(age_plus_one)
+
+        # Index latch on the accepted rising index edge.
+        index_rise = acc_index & ~level[2]
+        with m.If(self.index_arm):
+            m.d.sync += [self.index_armed.eq(1), self.index_latched.eq(0)]
+        with m.Elif(self.index_armed & index_rise):
+            m.d.sync += [
+                self.index_armed.eq(0),
+                self.index_latched.eq(1),
+                self.index_position.eq(position_next),
+            ]
+
+        # Saturating error counters; clear first, then add this clock's events.
+        glitch_events = Signal(2)
+        m.d.comb += glitch_events.eq(glitch[0] + glitch[1] + glitch[2])
+        for counter, flag, events in ((self.illegal_count, self.illegal_flag, illegal),
+                                      (self.glitch_count, self.glitch_flag, glitch_events)):
+            base = Mux(self.clear, 0, counter)
+            total = Signal(self._error_count_width + 1)
+            m.d.comb += total.eq(base + events)
+            m.d.sync += counter.eq(Mux(total[-1], (1 << self._error_count_width) - 1, total[:-1]))
+            m.d.sync += flag.eq((flag & ~self.clear) | (events != 0))
+
+        return m
