@@ -1,0 +1,119 @@
+"""Command path: per-axis shadow registers, one atomic commit, one apply edge per update."""
+
+from amaranth import Module, Signal, signed
+from amaranth.lib import data, wiring
+from amaranth.lib.wiring import In, Out
+
+__all__ = ["CommandPath", "CommandPathParameterError"]
+
+_U16_MAX = (1 << 16) - 1
+
+
+class CommandPathParameterError(ValueError):
+    """A :class:`CommandPath` constructor argument is out of range."""
+
+
+class CommandPath(wiring.Component):
+    """Shadow -> staged -> active command registers for ``n_axes`` axes (SQ1.15 words).
+
+    The bus writes shadows one axis at a time; ``commit`` copies every shadow into the staged
+    set on one clock edge; the staged set is copied into ``active`` on one later clock edge,
+    the apply edge. ``active`` is a single register set loaded as a whole, so no output ever
+    sees a mix of two updates. All registers reset to 0 (``active`` = 0 = 0 V / 0 duty).
+
+    Parameters
+    ----------
+    n_axes : int >= 1
+        Number of axes (command words).
+
+    Inputs
+    ------
+    wr_en, wr_axis : In(1), In(range(n_axes))
+        ``wr_en`` high for one clock writes ``wr_data`` into shadow ``wr_axis``; an
+        ``wr_axis >= n_axes`` write is ignored.
+    wr_data : In(signed(16))
+        SQ1.15 command word.
+    commit : In(1)
+        Pulse: staged <= all shadows (the values before this cycle's write; a write in the
+        same cycle as ``commit`` belongs to the next commit). A second commit before the
+        apply point replaces the staged set (last commit wins).
+    seq : In(32)
+        Strobe sequence number from :class:`~deltaservo.hdl.timebase.SampleTimebase`.
+    phase_cycles : In(32)
+        Clocks since the last strobe, from the timebase. It must step through every value
+        once per period (as the timebase does); the strobe itself is not needed here.
+    apply_delay_cycles : In(32)
+        0 = immediate mode: commit in cycle t -> ``active`` and ``applied`` in cycle t + 2
+        (staged on the edge ending t, applied on the clock after). Never late.
+        d >= 1 = strobe mode: a pending staged set is applied on the edge ending the cycle
+        with ``phase_cycles == d``, i.e. ``active`` changes in phase d + 1 of the period.
+        A commit in a cycle with ``phase_cycles >= d`` is late: counted, and applied at the
+        next period's apply point. d must be < the strobe period, else nothing is applied.
+
+    Outputs
+    -------
+    active : Out(data.ArrayLayout(signed(16), n_axes))
+        Command words in force. Reset 0.
+    applied : Out(1)
+        High in the first cycle ``active`` holds a new set (registered with it).
+    applied_seq : Out(32)
+        ``seq`` on the apply edge: in strobe mode the number of the period in which the set
+        took effect. (In immediate mode an apply edge that ends a strobe cycle reports the
+        previous number, because ``seq`` increments on that same edge.)
+    late_commit_count : Out(16)
+        Late commits (strobe mode only), saturating at 65535. Reset-only.
+    commit_pending : Out(1)
+        1 from the cycle after a commit until the cycle ``applied`` is high.
+    """
+
+    def __init__(self, n_axes):
+        if not isinstance(n_axes, int) or isinstance(n_axes, bool) or n_axes < 1:
+            raise CommandPathParameterError(f"n_axes must be an integer >= 1, not {n_axes!r}")
+        self.n_axes = n_axes
+        super().__init__({
+            "wr_en": In(1),
+            "wr_axis": In(range(n_axes)),
+            "wr_data": In(signed(16)),
+            "commit": In(1),
+            "seq": In(32),
+            "phase_cycles": In(32),
+            "apply_delay_cycles": In(32),
+            "active": Out(data.ArrayLayout(signed(16), n_axes)),
+            "applied": Out(1),
+            "applied_seq": Out(32),
+            "late_commit_count": Out(16),
+            "commit_pending": Out(1),
+        })
+
+    def elaborate(self, platform):
+        m = Module()
+        n = self.n_axes
+
+        shadow = Signal(data.ArrayLayout(signed(16), n))
+        staged = Signal(data.ArrayLayout(signed(16), n))
+
+        for axis in range(n):
+            with m.If(self.wr_en & (self.wr_axis == axis)):
+                m.d.sync += shadow[axis].eq(self.wr_data)
+
+        immediate = self.apply_delay_cycles == 0
+        at_apply_point = self.phase_cycles == self.apply_delay_cycles
+        past_apply_point = self.phase_cycles >= self.apply_delay_cycles
+        apply_now = self.commit_pending & (immediate | at_apply_point)
+
+        m.d.sync += self.applied.eq(apply_now)
+        with m.If(apply_now):
+            m.d.sync += [
+                self.active.eq(staged),
+                self.applied_seq.eq(self.seq),
+                self.commit_pending.eq(0),
+            ]
+
+        # A commit in the apply cycle still stages (the apply above used the old staged set).
+        with m.If(self.commit):
+            m.d.sync += [staged.eq(shadow), self.commit_pending.eq(1)]
+            late = ~immediate & past_apply_point
+            with m.If(late & (self.late_commit_count != _U16_MAX)):
+                m.d.sync += self.late_commit_count.eq(self.late_commit_count + 1)
+
+        return m

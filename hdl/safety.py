@@ -1,0 +1,119 @@
+"""Safety monitor: command watchdog on the sample strobe, e-stop input, sticky fault records."""
+
+from amaranth import Module, Signal
+from amaranth.lib import wiring
+from amaranth.lib.cdc import FFSynchronizer
+from amaranth.lib.wiring import In, Out
+
+__all__ = ["SafetyMonitor", "ESTOP_RESPONSE_CYCLES", "WATCHDOG_RESPONSE_CYCLES"]
+
+#: Cycles from the cycle in which ``estop_n`` reads 0 (set before the clock edge) to the first
+#: cycle with ``safe`` = 1: the 2-FF synchroniser. An asynchronous fall adds < 1 clock of phase.
+ESTOP_RESPONSE_CYCLES = 2
+
+#: Cycles from the strobe that ends the N-th period without an applied commit to the first
+#: cycle with ``safe`` = 1.
+WATCHDOG_RESPONSE_CYCLES = 1
+
+_U16_MAX = (1 << 16) - 1
+
+
+class SafetyMonitor(wiring.Component):
+    """Forces every output to its safe state on an e-stop or when commands stop arriving.
+
+    Inputs
+    ------
+    strobe : In(1)
+        Sample strobe (one-clock pulse) from the timebase.
+    applied : In(1)
+        Pulse from :class:`~deltaservo.hdl.command.CommandPath` when a new command set took
+        effect.
+    seq : In(32)
+        Strobe sequence number from the timebase (recorded in ``fault_seq``).
+    watchdog_strobes : In(16)
+        N: trip when N consecutive sample periods (strobe to strobe) end without an
+        ``applied`` pulse; an ``applied`` in the strobe cycle counts for the period that the
+        strobe ends; the interval from reset to the first strobe counts as a period.
+        0 = watchdog off (its period count is then held at 0, so turning it on starts
+        afresh). Trip latency: ``safe`` is 1 in the cycle after that N-th strobe.
+    estop_n : In(1)
+        Raw asynchronous e-stop pin, active low, 2-FF synchronised (synchroniser init 1,
+        not reset). Response: ``safe`` is 1 ``ESTOP_RESPONSE_CYCLES`` = 2 cycles after the
+        first cycle whose clock edge samples the pin low.
+    clear : In(1)
+        Pulse: clear each sticky fault whose cause is gone (e-stop: synchronised pin high;
+        watchdog: an ``applied`` pulse since the trip, or N = 0). A fault whose cause
+        persists stays set.
+
+    Outputs
+    -------
+    safe : Out(1)
+        1 = force every output to its safe state (DAC 0 V code, PWM low, drives off).
+        The OR of the sticky faults and of their live causes, so it rises one cycle before
+        the matching ``fault_*`` flag. 0 after reset (every command also resets to 0).
+    drive_enable : Out(1)
+        Inverse of ``safe``.
+    fault_watchdog, fault_estop : Out(1)
+        Sticky fault flags, set one cycle after their cause first shows; reset 0.
+    fault_seq : Out(32)
+        ``seq`` when the first fault since the last fault-free cycle was recorded (the edge
+        that sets its flag). For a watchdog trip that is the number of the tripping strobe.
+    """
+
+    strobe: In(1)
+    applied: In(1)
+    seq: In(32)
+    watchdog_strobes: In(16)
+    estop_n: In(1)
+    clear: In(1)
+
+    safe: Out(1)
+    drive_enable: Out(1)
+    fault_watchdog: Out(1)
+    fault_estop: Out(1)
+    fault_seq: Out(32)
+
+    def elaborate(self, platform):
+        m = Module()
+
+        estop_n_sync = Signal(init=1)
+        m.submodules.estop_sync = FFSynchronizer(self.estop_n, estop_n_sync, init=1, stages=2)
+
+        # Consecutive sample periods ended without an applied commit; `fed` remembers an
+        # applied pulse in the running period so its closing strobe does not count.
+        missed = Signal(16)
+        fed = Signal()
+        wd_on = self.watchdog_strobes != 0
+
+        with m.If(~wd_on | self.applied):
+            m.d.sync += missed.eq(0)
+        with m.Elif(self.strobe & ~fed & (missed != _U16_MAX)):
+            m.d.sync += missed.eq(missed + 1)
+
+        with m.If(self.strobe):
+            m.d.sync += fed.eq(0)
+        with m.Elif(self.applied):
+            m.d.sync += fed.eq(1)
+
+        wd_cause = wd_on & (missed >= self.watchdog_strobes)
+        estop_cause = ~estop_n_sync
+
+        any_fault = self.fault_watchdog | self.fault_estop
+        with m.If(~any_fault & (wd_cause | estop_cause)):
+            m.d.sync += self.fault_seq.eq(self.seq)
+
+        # Set wins over clear, so a clear is refused exactly while the cause persists.
+        with m.If(wd_cause):
+            m.d.sync += self.fault_watchdog.eq(1)
+        with m.Elif(self.clear):
+            m.d.sync += self.fault_watchdog.eq(0)
+        with m.If(estop_cause):
+            m.d.sync += self.fault_estop.eq(1)
+        with m.Elif(self.clear):
+            m.d.sync += self.fault_estop.eq(0)
+
+        m.d.comb += [
+            self.safe.eq(any_fault | wd_cause | estop_cause),
+            self.drive_enable.eq(~self.safe),
+        ]
+        return m

@@ -1,0 +1,88 @@
+"""Sample timebase: the one strobe that paces sampling, control and output updates."""
+
+from amaranth import Module, Mux, Signal
+from amaranth.lib import wiring
+from amaranth.lib.wiring import In, Out
+
+__all__ = ["SampleTimebase"]
+
+_U16_MAX = (1 << 16) - 1
+
+
+class SampleTimebase(wiring.Component):
+    """Periodic sample strobe with a sequence number and an interrupt request.
+
+    One clock domain, ``sync``. Every register below resets to 0 unless stated.
+
+    Inputs
+    ------
+    period_cycles : In(32)
+        Strobe period in clocks, 2 .. 2**32 - 1; 0 and 1 act as 2. Sampled on each strobe
+        cycle: a new value takes effect from the next strobe on, the running period is
+        never cut short or stretched.
+    enable : In(1)
+        1 = run. The first strobe comes in the first cycle ``enable`` reads 1 (so in cycle 0
+        after reset when it is tied high); while 0, no strobe and ``phase_cycles`` is held at 0.
+    irq_ack : In(1)
+        Pulse: clear ``irq``. An ack in a strobe cycle acknowledges the previous request;
+        the strobe then sets ``irq`` again and no overrun is counted.
+
+    Outputs
+    -------
+    strobe : Out(1)
+        One-clock pulse every ``period_cycles`` clocks, high exactly when
+        ``phase_cycles == 0`` and ``enable`` is 1 (combinational from ``enable``, no latency).
+    seq : Out(32)
+        Number of strobes since reset, mod 2**32. Increments on each strobe and reads the new
+        value from the cycle after it: during strobe number k (k = 1, 2, ...) it still reads
+        k - 1. So outside strobe cycles it is the number of the running sample period.
+    phase_cycles : Out(32)
+        Clocks since the last strobe: 0 on the strobe cycle, period - 1 on the last cycle.
+    irq : Out(1)
+        Set by a strobe (high from the cycle after it), cleared by ``irq_ack`` (low from the
+        cycle after the ack).
+    irq_overrun_count : Out(16)
+        Strobes that found ``irq`` still set and not being acknowledged, saturating at 65535.
+        Reset-only (no clear input in the contract).
+    """
+
+    period_cycles: In(32)
+    enable: In(1)
+    irq_ack: In(1)
+
+    strobe: Out(1)
+    seq: Out(32)
+    phase_cycles: Out(32)
+    irq: Out(1)
+    irq_overrun_count: Out(16)
+
+    def elaborate(self, platform):
+        m = Module()
+
+        # Last phase of the running period, latched on its strobe; init 1 = a 2-cycle period,
+        # and always >= 1 so the strobe cycle (phase 0) can never look like a wrap.
+        last_phase = Signal(32, init=1)
+        at_zero = Signal(init=1)  # register mirror of phase_cycles == 0, avoids a 32-bit NOR
+
+        m.d.comb += self.strobe.eq(self.enable & at_zero)
+
+        with m.If(~self.enable):
+            m.d.sync += [self.phase_cycles.eq(0), at_zero.eq(1)]
+        with m.Elif(self.phase_cycles == last_phase):
+            m.d.sync += [self.phase_cycles.eq(0), at_zero.eq(1)]
+        with m.Else():
+            m.d.sync += [self.phase_cycles.eq(self.phase_cycles + 1), at_zero.eq(0)]
+
+        with m.If(self.strobe):
+            short = self.period_cycles[1:] == 0  # period 0 or 1
+            m.d.sync += [
+                last_phase.eq(Mux(short, 1, self.period_cycles - 1)),
+                self.seq.eq(self.seq + 1),
+                self.irq.eq(1),
+            ]
+            with m.If(self.irq & ~self.irq_ack & (self.irq_overrun_count != _U16_MAX)):
+                m.d.sync += self.irq_overrun_count.eq(self.irq_overrun_count + 1)
+        with m.Elif(self.irq_ack):
+            m.d.sync += self.irq.eq(0)
+
+        return m
