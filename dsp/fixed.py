@@ -1,0 +1,698 @@
+"""Q-format fixed point on plain Python ints: formats, exact arithmetic with one explicit cast,
+IQmath-named helpers, per-site range instrumentation and coefficient quantization.
+
+Naming convention (the project's, the same as ``hdl/formats.py`` and apytypes' ``int_bits``)
+    ``SQ(i, f)``: signed two's complement, ``i`` integer bits **including the sign bit**, ``f``
+    fraction bits, word ``i + f`` bits, range ``-2**(i-1) .. 2**(i-1) - 2**-f``.
+    ``UQ(i, f)``: unsigned, word ``i + f`` bits, range ``0 .. 2**i - 2**-f``.
+    So TI/ARM "Q15" (``q15_t``) is ``SQ1.15``, "Q31" is ``SQ1.31``, TI ``_iq24`` is ``SQ8.24``.
+    ``i`` or ``f`` may be negative (``SQ-2.18`` for small coefficients), the word must be >= 1 bit.
+
+Values are raw ints; the format is known at the operation site. Every narrowing is ONE explicit
+cast of the exact result (products and sums are exact Python ints, never floats), with a named
+rounding and overflow mode. The default everywhere is the C28x native behaviour (``_IQmpy``):
+:data:`FLOOR` (arithmetic shift right) then :data:`WRAP` (keep the low word bits).
+
+Two ways to compute:
+    * generic functions :func:`mul`, :func:`add`, :func:`sub`, :func:`shift`, :func:`cast`
+      (formats passed at each call, about 0.3-0.5 µs per call);
+    * compiled operation sites :func:`mul_op`, :func:`add_op`, :func:`sub_op`, :func:`cast_op`,
+      :func:`shift_op`: the formats, modes, an optional :class:`Probe` and an optional
+      :class:`~deltaservo.dsp.target.CycleCounter` are fixed once, and a specialised function
+      ``f(a, b) -> int`` (or ``f(a)``) is generated for that site; the uninstrumented one is a
+      single expression.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import IO, TYPE_CHECKING
+
+if TYPE_CHECKING:  # pragma: no cover
+    from deltaservo.dsp.target import CycleCounter
+
+__all__ = [
+    "FixedPointError",
+    "Rounding",
+    "Overflow",
+    "FLOOR",
+    "TOWARD_ZERO",
+    "HALF_UP",
+    "CONVERGENT",
+    "WRAP",
+    "SATURATE",
+    "QFormat",
+    "SQ",
+    "UQ",
+    "cast",
+    "mul",
+    "add",
+    "sub",
+    "shift",
+    "saturate",
+    "wrap",
+    "to_float",
+    "mul_op",
+    "add_op",
+    "sub_op",
+    "cast_op",
+    "shift_op",
+    "iq_mpy",
+    "iq_rmpy",
+    "iq_rsmpy",
+    "iq_sat",
+    "Probe",
+    "Instrument",
+    "RangeRow",
+    "range_rows",
+    "range_report",
+    "Coefficient",
+    "quantize_coefficient",
+]
+
+
+class FixedPointError(ValueError):
+    """A bad format, mode, operand or coefficient; the message is one line naming the value."""
+
+
+class Rounding(enum.Enum):
+    """How bits below the result's LSB are dropped."""
+
+    #: toward -inf: arithmetic shift right (C28x ``_IQmpy``, CMSIS ``>> 15``, MATLAB Floor)
+    FLOOR = "floor"
+    #: toward zero: C integer division / float-to-int cast (``_IQ()`` macro, MATLAB Fix)
+    TOWARD_ZERO = "toward_zero"
+    #: to nearest, ties toward +inf: add half an LSB then floor (``_IQrmpy``, MATLAB Nearest)
+    HALF_UP = "half_up"
+    #: to nearest, ties to even (MATLAB Convergent, IEEE default)
+    CONVERGENT = "convergent"
+
+
+class Overflow(enum.Enum):
+    """What happens to a value outside the result format's range."""
+
+    #: keep the low word bits (two's complement modulo 2**word_bits): C integer behaviour
+    WRAP = "wrap"
+    #: clamp to the nearest of min_raw / max_raw (C28x OVM, ``_IQsat``, ``__SSAT``)
+    SATURATE = "saturate"
+
+
+FLOOR = Rounding.FLOOR
+TOWARD_ZERO = Rounding.TOWARD_ZERO
+HALF_UP = Rounding.HALF_UP
+CONVERGENT = Rounding.CONVERGENT
+WRAP = Overflow.WRAP
+SATURATE = Overflow.SATURATE
+
+
+def _is_int(x: object) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+@dataclass(frozen=True, slots=True)
+class QFormat:
+    """A fixed-point format: sign, integer bits (including the sign bit when signed), fraction bits.
+
+    Derived (read-only) attributes: ``word_bits`` (= int_bits + frac_bits, >= 1), ``min_raw``,
+    ``max_raw`` (inclusive raw range), ``lsb`` (real value of one raw step, 2**-frac_bits, float),
+    ``name`` ("SQ1.15", "UQ0.16", "SQ-2.18").
+    """
+
+    signed: bool
+    int_bits: int
+    frac_bits: int
+    word_bits: int = field(init=False, compare=False, repr=False)
+    min_raw: int = field(init=False, compare=False, repr=False)
+    max_raw: int = field(init=False, compare=False, repr=False)
+    lsb: float = field(init=False, compare=False, repr=False)
+    name: str = field(init=False, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.signed, bool):
+            raise FixedPointError(f"signed must be a bool, not {self.signed!r}")
+        for label, v in (("int_bits", self.int_bits), ("frac_bits", self.frac_bits)):
+            if not _is_int(v):
+                raise FixedPointError(f"{label} must be an int, not {v!r}")
+        w = self.int_bits + self.frac_bits
+        if w < 1:
+            raise FixedPointError(
+                f"word_bits = int_bits + frac_bits must be >= 1, not {w} "
+                f"(int_bits={self.int_bits}, frac_bits={self.frac_bits})")
+        setattr_ = object.__setattr__
+        setattr_(self, "word_bits", w)
+        if self.signed:
+            setattr_(self, "min_raw", -(1 << (w - 1)))
+            setattr_(self, "max_raw", (1 << (w - 1)) - 1)
+        else:
+            setattr_(self, "min_raw", 0)
+            setattr_(self, "max_raw", (1 << w) - 1)
+        setattr_(self, "lsb", math.ldexp(1.0, -self.frac_bits))
+        setattr_(self, "name", f"{'SQ' if self.signed else 'UQ'}{self.int_bits}.{self.frac_bits}")
+
+    def __repr__(self) -> str:
+        return f"{'SQ' if self.signed else 'UQ'}({self.int_bits}, {self.frac_bits})"
+
+    def __str__(self) -> str:
+        return self.name
+
+    @property
+    def min_value(self) -> float:
+        """Most negative representable real value."""
+        return math.ldexp(self.min_raw, -self.frac_bits)
+
+    @property
+    def max_value(self) -> float:
+        """Most positive representable real value."""
+        return math.ldexp(self.max_raw, -self.frac_bits)
+
+    def contains(self, raw: int) -> bool:
+        """True when ``raw`` is within ``min_raw .. max_raw``."""
+        return self.min_raw <= raw <= self.max_raw
+
+    def quantize(self, x: float, rounding: Rounding = FLOOR, overflow: Overflow = WRAP) -> int:
+        """Raw int nearest ``x`` (a real value) under ``rounding``, then ``overflow``.
+
+        Exact: ``x`` is taken as the exact binary rational a float is, so no double rounding.
+        C's ``_IQ(x)`` macro is ``(long)(x * 2**q)``: pass ``TOWARD_ZERO`` to mimic it.
+        Raises :class:`FixedPointError` for NaN or infinity.
+        """
+        if isinstance(x, float) and not math.isfinite(x):
+            raise FixedPointError(f"cannot quantize {x!r} to {self.name}")
+        num, den = x.as_integer_ratio()  # den is a power of two for floats and ints
+        k = den.bit_length() - 1 - self.frac_bits
+        if k <= 0:
+            return _narrow(num << -k, 0, self, rounding, overflow, None)
+        return _narrow(num, k, self, rounding, overflow, None)
+
+    def to_float(self, raw: int) -> float:
+        """Real value of ``raw`` (exact up to float's 53-bit precision)."""
+        return math.ldexp(raw, -self.frac_bits)
+
+
+def SQ(int_bits: int, frac_bits: int) -> QFormat:  # noqa: N802 (the format's conventional name)
+    """Signed format, ``int_bits`` INCLUDING the sign bit: ``SQ(1, 15)`` is Q15 in 16 bits."""
+    return QFormat(True, int_bits, frac_bits)
+
+
+def UQ(int_bits: int, frac_bits: int) -> QFormat:  # noqa: N802
+    """Unsigned format: ``UQ(0, 16)`` is 16 fraction bits in a 16-bit word, range [0, 1)."""
+    return QFormat(False, int_bits, frac_bits)
+
+
+# --- the one narrowing step -----------------------------------------------------------------------
+
+def _round_shift(x: int, s: int, rounding: Rounding) -> int:
+    """x / 2**s rounded to an int (s > 0)."""
+    if rounding is FLOOR:
+        return x >> s
+    if rounding is HALF_UP:
+        return (x + (1 << (s - 1))) >> s
+    if rounding is TOWARD_ZERO:
+        return x >> s if x >= 0 else -((-x) >> s)
+    if rounding is CONVERGENT:
+        q = x >> s
+        r = x & ((1 << s) - 1)
+        half = 1 << (s - 1)
+        if r > half or (r == half and q & 1):
+            q += 1
+        return q
+    raise FixedPointError(f"rounding must be a Rounding member, not {rounding!r}")
+
+
+def _narrow(x: int, s: int, out: QFormat, rounding: Rounding, overflow: Overflow,
+            probe: Probe | None) -> int:
+    """Cast the exact value ``x * 2**-(out.frac_bits + s)`` to ``out``."""
+    if s > 0:
+        x = _round_shift(x, s, rounding)
+    elif s < 0:
+        x = x << -s
+    if probe is not None:
+        probe._bind(out)
+        probe.count += 1
+        if x < probe.min_raw:
+            probe.min_raw = x
+        if x > probe.max_raw:
+            probe.max_raw = x
+    lo = out.min_raw
+    hi = out.max_raw
+    if lo <= x <= hi:
+        return x
+    if overflow is WRAP:
+        if probe is not None:
+            probe.wraps += 1
+        w = out.word_bits
+        return (((x - lo) & ((1 << w) - 1)) + lo)
+    if overflow is SATURATE:
+        if probe is not None:
+            probe.saturations += 1
+        return hi if x > hi else lo
+    raise FixedPointError(f"overflow must be an Overflow member, not {overflow!r}")
+
+
+# --- generic raw-int operations -------------------------------------------------------------------
+
+def cast(raw: int, from_fmt: QFormat, to_fmt: QFormat, rounding: Rounding = FLOOR,
+         overflow: Overflow = WRAP, probe: Probe | None = None) -> int:
+    """``raw`` (in ``from_fmt``) re-expressed in ``to_fmt``: rounding first, then overflow."""
+    return _narrow(raw, from_fmt.frac_bits - to_fmt.frac_bits, to_fmt, rounding, overflow, probe)
+
+
+def mul(a: int, fa: QFormat, b: int, fb: QFormat, out_fmt: QFormat, rounding: Rounding = FLOOR,
+        overflow: Overflow = WRAP, probe: Probe | None = None) -> int:
+    """Exact product ``a*b`` (fraction bits fa.frac_bits + fb.frac_bits), then ONE cast to out_fmt."""
+    return _narrow(a * b, fa.frac_bits + fb.frac_bits - out_fmt.frac_bits, out_fmt, rounding,
+                   overflow, probe)
+
+
+def _align(a: int, fa: QFormat, b: int, fb: QFormat) -> tuple[int, int, int]:
+    d = fa.frac_bits - fb.frac_bits
+    if d >= 0:
+        return a, b << d, fa.frac_bits
+    return a << -d, b, fb.frac_bits
+
+
+def add(a: int, fa: QFormat, b: int, fb: QFormat, out_fmt: QFormat, rounding: Rounding = FLOOR,
+        overflow: Overflow = WRAP, probe: Probe | None = None) -> int:
+    """Exact sum (aligned to the finer operand), then ONE cast to ``out_fmt``."""
+    a, b, f = _align(a, fa, b, fb)
+    return _narrow(a + b, f - out_fmt.frac_bits, out_fmt, rounding, overflow, probe)
+
+
+def sub(a: int, fa: QFormat, b: int, fb: QFormat, out_fmt: QFormat, rounding: Rounding = FLOOR,
+        overflow: Overflow = WRAP, probe: Probe | None = None) -> int:
+    """Exact difference ``a - b``, then ONE cast to ``out_fmt``."""
+    a, b, f = _align(a, fa, b, fb)
+    return _narrow(a - b, f - out_fmt.frac_bits, out_fmt, rounding, overflow, probe)
+
+
+def shift(raw: int, n: int, fmt: QFormat, rounding: Rounding = FLOOR, overflow: Overflow = WRAP,
+          probe: Probe | None = None) -> int:
+    """``raw * 2**n`` kept in ``fmt`` (n > 0: left, overflow applies; n < 0: right, rounding applies)."""
+    return _narrow(raw, -n, fmt, rounding, overflow, probe)
+
+
+def saturate(raw: int, fmt: QFormat) -> int:
+    """``raw`` clamped to ``fmt.min_raw .. fmt.max_raw``."""
+    hi = fmt.max_raw
+    if raw > hi:
+        return hi
+    lo = fmt.min_raw
+    return lo if raw < lo else raw
+
+
+def wrap(raw: int, fmt: QFormat) -> int:
+    """``raw`` reduced modulo ``2**fmt.word_bits`` into ``fmt``'s range (two's complement when signed)."""
+    lo = fmt.min_raw
+    return ((raw - lo) & ((1 << fmt.word_bits) - 1)) + lo
+
+
+def to_float(raw: int, fmt: QFormat) -> float:
+    """Real value of ``raw`` in ``fmt``."""
+    return fmt.to_float(raw)
+
+
+# --- compiled operation sites ---------------------------------------------------------------------
+
+def _check_modes(rounding: object, overflow: object) -> None:
+    if not isinstance(rounding, Rounding):
+        raise FixedPointError(f"rounding must be a Rounding member, not {rounding!r}")
+    if not isinstance(overflow, Overflow):
+        raise FixedPointError(f"overflow must be an Overflow member, not {overflow!r}")
+
+
+def _compile(args: str, expr: str, s: int, out: QFormat, rounding: Rounding, overflow: Overflow,
+             probe: Probe | None, counter: CycleCounter | None, charge: Iterable[str],
+             site: str) -> Callable[..., int]:
+    """Generate ``def op(args): <exact expr>; <round shift s>; <probe>; <overflow>; return``."""
+    _check_modes(rounding, overflow)
+    body: list[str] = []
+    if s > 0:
+        if rounding is FLOOR:
+            body.append(f"x = ({expr}) >> {s}")
+        elif rounding is HALF_UP:
+            body.append(f"x = ({expr} + {1 << (s - 1)}) >> {s}")
+        elif rounding is TOWARD_ZERO:
+            body.append(f"x = {expr}")
+            body.append(f"x = x >> {s} if x >= 0 else -((-x) >> {s})")
+        else:  # CONVERGENT
+            body.append(f"x = {expr}")
+            body.append(f"q = x >> {s}")
+            body.append(f"r = x & {(1 << s) - 1}")
+            body.append(f"if r > {1 << (s - 1)} or (r == {1 << (s - 1)} and q & 1): q += 1")
+            body.append("x = q")
+    elif s < 0:
+        body.append(f"x = ({expr}) << {-s}")
+    else:
+        body.append(f"x = {expr}")
+    if counter is not None:
+        cycles = sum(counter.target.cost(k) for k in charge)
+        body.append(f"C.cycles += {cycles}")
+    lo, hi, w = out.min_raw, out.max_raw, out.word_bits
+    if probe is not None:
+        probe._bind(out)
+        body.append("P.count += 1")
+        body.append("if x < P.min_raw: P.min_raw = x")
+        body.append("if x > P.max_raw: P.max_raw = x")
+        body.append(f"if {lo} <= x <= {hi}: return x")
+        if overflow is WRAP:
+            body.append("P.wraps += 1")
+        else:
+            body.append("P.saturations += 1")
+    if overflow is WRAP:
+        if out.signed:
+            body.append(f"return ((x + {-lo}) & {(1 << w) - 1}) - {-lo}")
+        else:
+            body.append(f"return x & {(1 << w) - 1}")
+    else:
+        body.append(f"return {hi} if x > {hi} else ({lo} if x < {lo} else x)")
+    # P and C become closure cells of the generated function (fast to load, not globals).
+    src = (f"def make(P, C):\n    def {site}({args}):\n"
+           + "".join(f"        {line}\n" for line in body) + f"    return {site}\n")
+    env: dict[str, object] = {"__builtins__": {}}
+    exec(compile(src, f"<fixed {site}>", "exec"), env)  # noqa: S102 (source built from ints only)
+    fn = env["make"](probe, counter)  # type: ignore[operator]
+    fn.source = src  # type: ignore[attr-defined]
+    return fn  # type: ignore[no-any-return]
+
+
+def _mul_variant(rounding: Rounding, overflow: Overflow, s: int) -> str:
+    rounds = s > 0 and rounding is not FLOOR
+    if overflow is SATURATE:
+        return "mul_round_sat" if rounds else "mul_sat"
+    return "mul_round" if rounds else "mul"
+
+
+def _extra_charges(s: int, rounding: Rounding, overflow: Overflow) -> list[str]:
+    keys = []
+    if s != 0:
+        keys.append("round" if (s > 0 and rounding is not FLOOR) else "shift")
+    if overflow is SATURATE:
+        keys.append("sat")
+    return keys
+
+
+def mul_op(fa: QFormat, fb: QFormat, out_fmt: QFormat, rounding: Rounding = FLOOR,
+           overflow: Overflow = WRAP, probe: Probe | None = None,
+           counter: CycleCounter | None = None, charge: Iterable[str] | None = None
+           ) -> Callable[[int, int], int]:
+    """Compiled ``f(a, b)`` = :func:`mul` with these formats and modes.
+
+    ``counter`` is charged per call with the target's cost of the variant: ``"mul"`` (floor,
+    wrap), ``"mul_round"``, ``"mul_sat"`` or ``"mul_round_sat"``; ``charge`` names other cost keys.
+    """
+    _check_modes(rounding, overflow)
+    s = fa.frac_bits + fb.frac_bits - out_fmt.frac_bits
+    keys = list(charge) if charge is not None else [_mul_variant(rounding, overflow, s)]
+    return _compile("a, b", "a * b", s, out_fmt, rounding, overflow, probe, counter, keys,
+                    "mul_site")
+
+
+def _addsub_op(sign: str, fa: QFormat, fb: QFormat, out_fmt: QFormat, rounding: Rounding,
+               overflow: Overflow, probe: Probe | None, counter: CycleCounter | None,
+               charge: Iterable[str] | None, base: str) -> Callable[[int, int], int]:
+    _check_modes(rounding, overflow)
+    d = fa.frac_bits - fb.frac_bits
+    a_expr = "a" if d >= 0 else f"(a << {-d})"
+    b_expr = "b" if d <= 0 else f"(b << {d})"
+    f = max(fa.frac_bits, fb.frac_bits)
+    s = f - out_fmt.frac_bits
+    keys = list(charge) if charge is not None else [base, *_extra_charges(s, rounding, overflow)]
+    return _compile("a, b", f"{a_expr} {sign} {b_expr}", s, out_fmt, rounding, overflow, probe,
+                    counter, keys, f"{base}_site")
+
+
+def add_op(fa: QFormat, fb: QFormat, out_fmt: QFormat, rounding: Rounding = FLOOR,
+           overflow: Overflow = WRAP, probe: Probe | None = None,
+           counter: CycleCounter | None = None, charge: Iterable[str] | None = None
+           ) -> Callable[[int, int], int]:
+    """Compiled ``f(a, b)`` = :func:`add`; charges ``"add"`` (+ ``"shift"``/``"round"``, ``"sat"``)."""
+    return _addsub_op("+", fa, fb, out_fmt, rounding, overflow, probe, counter, charge, "add")
+
+
+def sub_op(fa: QFormat, fb: QFormat, out_fmt: QFormat, rounding: Rounding = FLOOR,
+           overflow: Overflow = WRAP, probe: Probe | None = None,
+           counter: CycleCounter | None = None, charge: Iterable[str] | None = None
+           ) -> Callable[[int, int], int]:
+    """Compiled ``f(a, b)`` = :func:`sub` (``a - b``); charges ``"sub"`` (+ as :func:`add_op`)."""
+    return _addsub_op("-", fa, fb, out_fmt, rounding, overflow, probe, counter, charge, "sub")
+
+
+def cast_op(from_fmt: QFormat, to_fmt: QFormat, rounding: Rounding = FLOOR,
+            overflow: Overflow = WRAP, probe: Probe | None = None,
+            counter: CycleCounter | None = None, charge: Iterable[str] | None = None
+            ) -> Callable[[int], int]:
+    """Compiled ``f(raw)`` = :func:`cast`; charges ``"shift"``/``"round"`` and ``"sat"`` as needed.
+
+    ``cast_op(F, F, overflow=SATURATE)`` is a compiled saturation of a wider intermediate to F.
+    """
+    _check_modes(rounding, overflow)
+    s = from_fmt.frac_bits - to_fmt.frac_bits
+    keys = list(charge) if charge is not None else _extra_charges(s, rounding, overflow)
+    return _compile("a", "a", s, to_fmt, rounding, overflow, probe, counter, keys, "cast_site")
+
+
+def shift_op(n: int, fmt: QFormat, rounding: Rounding = FLOOR, overflow: Overflow = WRAP,
+             probe: Probe | None = None, counter: CycleCounter | None = None,
+             charge: Iterable[str] | None = None) -> Callable[[int], int]:
+    """Compiled ``f(raw)`` = :func:`shift` by ``n`` bits (``raw * 2**n`` in ``fmt``)."""
+    if not _is_int(n):
+        raise FixedPointError(f"shift count must be an int, not {n!r}")
+    _check_modes(rounding, overflow)
+    keys = list(charge) if charge is not None else _extra_charges(-n, rounding, overflow)
+    return _compile("a", "a", -n, fmt, rounding, overflow, probe, counter, keys, "shift_site")
+
+
+# --- TI IQmath semantics (32-bit _iq) -------------------------------------------------------------
+
+_I32_MIN = -(1 << 31)
+_I32_MAX = (1 << 31) - 1
+
+
+def _check_iq(a: int, b: int, q: int, fn: str) -> None:
+    if not (1 <= q <= 30):
+        raise FixedPointError(f"{fn}: q must be in 1..30 (IQmath GLOBAL_Q), not {q!r}")
+    if not (_I32_MIN <= a <= _I32_MAX and _I32_MIN <= b <= _I32_MAX):
+        bad = a if not _I32_MIN <= a <= _I32_MAX else b
+        raise FixedPointError(f"{fn}: operand {bad} is not a 32-bit _iq value")
+
+
+def iq_mpy(a: int, b: int, q: int) -> int:
+    """``_IQNmpy(a, b)``: 64-bit product, arithmetic shift right by q (floor), low 32 bits (wrap)."""
+    _check_iq(a, b, q, "iq_mpy")
+    return (((a * b) >> q) + (1 << 31) & 0xFFFFFFFF) - (1 << 31)
+
+
+def iq_rmpy(a: int, b: int, q: int) -> int:
+    """``_IQNrmpy(a, b)``: like :func:`iq_mpy` with ``1 << (q-1)`` added first (round half up), wraps."""
+    _check_iq(a, b, q, "iq_rmpy")
+    return ((((a * b) + (1 << (q - 1))) >> q) + (1 << 31) & 0xFFFFFFFF) - (1 << 31)
+
+
+def iq_rsmpy(a: int, b: int, q: int) -> int:
+    """``_IQNrsmpy(a, b)``: rounded (half up) like :func:`iq_rmpy`, saturated to the int32 range."""
+    _check_iq(a, b, q, "iq_rsmpy")
+    x = ((a * b) + (1 << (q - 1))) >> q
+    return _I32_MAX if x > _I32_MAX else (_I32_MIN if x < _I32_MIN else x)
+
+
+def iq_sat(x: int, pos: int, neg: int) -> int:
+    """``_IQsat(x, pos, neg)``: ``x`` clamped to ``neg .. pos`` (requires ``neg <= pos``)."""
+    if neg > pos:
+        raise FixedPointError(f"iq_sat: neg limit {neg} is above pos limit {pos}")
+    return pos if x > pos else (neg if x < neg else x)
+
+
+# --- instrumentation ------------------------------------------------------------------------------
+
+class Probe:
+    """Per-operation-site log: calls, min/max of the ideal (rounded, pre-overflow) raw result,
+    wrap and saturation events. Bound to the site's output format on first use.
+
+    ``min_raw``/``max_raw`` start at +inf/-inf (no sample yet). Reset with :meth:`reset`.
+    """
+
+    __slots__ = ("name", "fmt", "count", "min_raw", "max_raw", "wraps", "saturations")
+
+    def __init__(self, name: str) -> None:
+        if not isinstance(name, str) or not name:
+            raise FixedPointError(f"probe name must be a non-empty str, not {name!r}")
+        self.name = name
+        self.fmt: QFormat | None = None
+        self.reset()
+
+    def reset(self) -> None:
+        self.count = 0
+        self.min_raw: int | float = math.inf
+        self.max_raw: int | float = -math.inf
+        self.wraps = 0
+        self.saturations = 0
+
+    def _bind(self, fmt: QFormat) -> None:
+        if self.fmt is None:
+            self.fmt = fmt
+        elif self.fmt != fmt:
+            raise FixedPointError(
+                f"probe {self.name!r} is bound to {self.fmt.name}, cannot log a {fmt.name} result")
+
+    def record(self, raw: int, fmt: QFormat) -> None:
+        """Log a value computed outside the compiled sites (e.g. a state variable): count, min, max."""
+        self._bind(fmt)
+        self.count += 1
+        if raw < self.min_raw:
+            self.min_raw = raw
+        if raw > self.max_raw:
+            self.max_raw = raw
+
+    def __repr__(self) -> str:
+        f = self.fmt.name if self.fmt else "unbound"
+        return (f"Probe({self.name!r}, {f}, count={self.count}, min_raw={self.min_raw}, "
+                f"max_raw={self.max_raw}, wraps={self.wraps}, saturations={self.saturations})")
+
+
+@dataclass(frozen=True)
+class RangeRow:
+    """One line of a range report. ``needed_int_bits`` covers [min, max] seen (including the sign
+    bit when signed); ``proposed`` keeps the word length with ``needed + margin`` integer bits."""
+
+    name: str
+    fmt: QFormat
+    count: int
+    min_value: float
+    max_value: float
+    wraps: int
+    saturations: int
+    needed_int_bits: int
+    proposed: QFormat | None
+
+
+def _needed_int_bits(lo: int, hi: int, fmt: QFormat) -> int:
+    """Fewest integer bits holding raw lo..hi at fmt.frac_bits (sign bit counted when signed)."""
+    if fmt.signed:
+        w = max(hi.bit_length(), (-lo - 1).bit_length() if lo < 0 else 0) + 1
+    else:
+        w = max(hi.bit_length(), 1)
+    return w - fmt.frac_bits
+
+
+def range_rows(probes: Iterable[Probe], margin_bits: int = 2) -> list[RangeRow]:
+    """Structured range report, one :class:`RangeRow` per probe that has seen a value."""
+    if not _is_int(margin_bits) or margin_bits < 0:
+        raise FixedPointError(f"margin_bits must be an int >= 0, not {margin_bits!r}")
+    rows = []
+    for p in probes:
+        if p.fmt is None or p.count == 0:
+            continue
+        fmt = p.fmt
+        lo, hi = int(p.min_raw), int(p.max_raw)
+        need = _needed_int_bits(lo, hi, fmt)
+        if not fmt.signed and lo < 0:
+            need = _needed_int_bits(lo, hi, SQ(fmt.int_bits, fmt.frac_bits))
+        prop_int = need + margin_bits
+        signed = fmt.signed or lo < 0
+        try:
+            proposed: QFormat | None = QFormat(signed, prop_int, fmt.word_bits - prop_int)
+        except FixedPointError:
+            proposed = None
+        rows.append(RangeRow(p.name, fmt, p.count, fmt.to_float(lo), fmt.to_float(hi), p.wraps,
+                             p.saturations, need, proposed))
+    return rows
+
+
+def range_report(probes: Iterable[Probe], margin_bits: int = 2, file: IO[str] | None = None) -> str:
+    """Table of per-site min/max in real units, overflow counts and a proposed format.
+
+    The proposal keeps each site's word length and gives it ``needed + margin_bits`` integer bits
+    (the Fixed-Point Tool's "safety margin"), so the remaining bits go to the fraction. Returns the
+    text; also writes it to ``file`` when given.
+    """
+    rows = range_rows(probes, margin_bits)
+    head = (f"{'site':<24} {'format':>9} {'count':>9} {'min':>13} {'max':>13} {'wraps':>7} "
+            f"{'sats':>7} {'int_bits':>8} {'proposed':>9}")
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        flag = "" if r.needed_int_bits <= r.fmt.int_bits else "  OVERFLOWS"
+        lines.append(
+            f"{r.name:<24} {r.fmt.name:>9} {r.count:>9} {r.min_value:>13.6g} {r.max_value:>13.6g} "
+            f"{r.wraps:>7} {r.saturations:>7} {r.needed_int_bits:>8} "
+            f"{r.proposed.name if r.proposed else '-':>9}{flag}")
+    lines.append(f"(int_bits: needed for the range seen, sign included; proposed: +{margin_bits} "
+                 f"margin bits, same word length)")
+    text = "\n".join(lines)
+    if file is not None:
+        print(text, file=file)
+    return text
+
+
+class Instrument:
+    """Registry of probes by name: ``inst.probe("pid.x.p")`` gets or creates one."""
+
+    def __init__(self) -> None:
+        self._probes: dict[str, Probe] = {}
+
+    def probe(self, name: str) -> Probe:
+        p = self._probes.get(name)
+        if p is None:
+            p = self._probes[name] = Probe(name)
+        return p
+
+    @property
+    def probes(self) -> list[Probe]:
+        return list(self._probes.values())
+
+    def reset(self) -> None:
+        for p in self._probes.values():
+            p.reset()
+
+    def total_overflows(self) -> int:
+        """Wraps plus saturations over all sites."""
+        return sum(p.wraps + p.saturations for p in self._probes.values())
+
+    def range_rows(self, margin_bits: int = 2) -> list[RangeRow]:
+        return range_rows(self._probes.values(), margin_bits)
+
+    def range_report(self, margin_bits: int = 2, file: IO[str] | None = None) -> str:
+        return range_report(self._probes.values(), margin_bits, file)
+
+
+# --- coefficients ---------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Coefficient:
+    """A design value and its fixed-point representation.
+
+    ``error_abs = represented - value``; ``error_rel = error_abs / value`` (0.0 when value is 0).
+    """
+
+    name: str
+    value: float
+    fmt: QFormat
+    raw: int
+    represented: float
+    error_abs: float
+    error_rel: float
+
+
+def quantize_coefficient(name: str, value: float, fmt: QFormat,
+                         rounding: Rounding = HALF_UP) -> Coefficient:
+    """Quantize a design coefficient to ``fmt`` (rounded to nearest by default, never wrapped).
+
+    Raises :class:`FixedPointError` naming the coefficient, the value and the range when the
+    rounded value does not fit.
+    """
+    if isinstance(value, float) and not math.isfinite(value):
+        raise FixedPointError(f"coefficient {name} = {value!r} is not finite")
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        raise FixedPointError(f"coefficient {name} must be a real number, not {value!r}")
+    num, den = value.as_integer_ratio()
+    k = den.bit_length() - 1 - fmt.frac_bits
+    raw = num << -k if k <= 0 else _round_shift(num, k, rounding)
+    if not fmt.min_raw <= raw <= fmt.max_raw:
+        raise FixedPointError(
+            f"coefficient {name} = {value!r} does not fit {fmt.name} "
+            f"(range {fmt.min_value!r} .. {fmt.max_value!r})")
+    rep = fmt.to_float(raw)
+    err = rep - value
+    return Coefficient(name, float(value), fmt, raw, rep, err, err / value if value else 0.0)
