@@ -68,6 +68,7 @@ class CommandPath(wiring.Component):
 
     def __init__(self, n_axes):
         if not isinstance(n_axes, int) or isinstance(n_axes, bool) or n_axes < 1:
+            self._MustUse__silence = True  # a rejected instance is not an unused design
             raise CommandPathParameterError(f"n_axes must be an integer >= 1, not {n_axes!r}")
         self.n_axes = n_axes
         super().__init__({
