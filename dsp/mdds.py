@@ -1,0 +1,123 @@
+"""MDDS (manifold deformation design scheme), n = 2, one joint: the paper's eqs (30)-(36).
+
+Error coordinates: x1 = θd - θ [rad], x2 = θ̇d - θ̇ [rad/s]. For a joint identified as
+θ̈ = -a·θ̇ + b·u (b > 0), ẋ2 = f + b̄·u + (lumped disturbance) with f = θ̈d + a·θ̇ and b̄ ≈ -b < 0:
+in error coordinates a positive voltage LOWERS x2, so b̄ is negative.
+
+Per sample (h = sampling interval, u_es(0) = 0):
+
+    x2*(t)   = -c1·[x1(t-h) + h·x2(t-h)]              target predicted one sample earlier  (30)
+    u_es(t)  = u_es(t-h) - [x2(t) - x2*(t)] / (b̄·h)   one-sample-late disturbance estimate (35)
+    u(t)     = -f/b̄ - {c1·[x1 + h·x2] + x2} / (b̄·h) + u_es(t)                             (36)
+    u_v      = clamp(u, ±u_limit_v)
+
+``anti_windup=False`` is the literal law. ``anti_windup=True`` predicts x2* from the APPLIED
+(limited) command: x2*(t+h) gains b̄·h·(u_v - u), which is the same as adding (u_v - u) to u_es, so
+the saturation deficit is not taken for a disturbance (the literal law overshoots a saturated
+-1 rad step by about 50 %, the variant by well under 1 %). Without saturation both are identical.
+
+Algebraically this is discrete time-delay control with K_P = c1/h, K_D = c1 + 1/h (see
+:mod:`deltaservo.dsp.tdc`). Latency: u(t) uses θ(t) of the same sample (zero added delay).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from deltaservo.dsp.control import ControlParamError, Reference, check_finite, check_positive, clamp
+
+__all__ = ["MddsParams", "MddsState", "initial_state", "step", "choose_b_bar", "B_BAR_MARGIN"]
+
+#: Default |b̄| / b_identified. With backward-difference velocity |b̄| = b gives a chattering limit
+#: cycle (about ±7 V); >= 1.5 is smooth (TDC rule: b / |b̄| must lie in (0, 2), and well inside).
+B_BAR_MARGIN = 1.5
+
+
+@dataclass(frozen=True)
+class MddsParams:
+    """Parameters of one joint's MDDS law.
+
+    c1_1_s: manifold slope c1 > 0 [1/s] (error time constant 1/c1; the paper uses 20).
+    b_bar: assumed input gain in error coordinates, < 0 [rad/(s²·V)] (see :func:`choose_b_bar`).
+    a_1_s: identified velocity pole a >= 0 [1/s] (used in f = θ̈d + a·θ̇).
+    h_s: sampling interval h > 0 [s] (paper: 1e-3). Requires c1·h < 1.
+    u_limit_v: bounded effort ±u_limit_v > 0 [V] (paper: 10).
+    anti_windup: predict x2* from the limited command (True) or the literal law (False).
+    """
+
+    c1_1_s: float
+    b_bar: float
+    a_1_s: float
+    h_s: float
+    u_limit_v: float = 10.0
+    anti_windup: bool = True
+
+    def __post_init__(self):
+        c1 = check_positive("c1_1_s", self.c1_1_s)
+        b_bar = check_finite("b_bar", self.b_bar)
+        if b_bar >= 0.0:
+            raise ControlParamError(f"b_bar must be < 0 (error coordinates), not {b_bar:g}")
+        check_positive("a_1_s", self.a_1_s, allow_zero=True)
+        h = check_positive("h_s", self.h_s)
+        check_positive("u_limit_v", self.u_limit_v)
+        if c1 * h >= 1.0:
+            raise ControlParamError(f"c1_1_s * h_s must be < 1, not {c1 * h:g}")
+
+
+class MddsState(NamedTuple):
+    """State between samples (reset values from :func:`initial_state`).
+
+    theta_prev_rad: θ(t-h) for the backward-difference velocity.
+    x2_star_rad_s: x2*(t) predicted at the previous sample (unused until ``primed``).
+    u_es_v: disturbance estimate u_es(t-h) [V] (reset 0).
+    primed: False until the first sample has been processed (u_es(0) = 0, eq 35).
+    """
+
+    theta_prev_rad: float
+    x2_star_rad_s: float
+    u_es_v: float
+    primed: bool
+
+
+def initial_state(params: MddsParams, theta0_rad: float = 0.0) -> MddsState:
+    """Reset state: at rest at ``theta0_rad`` (first velocity sample is (θ(0) - θ0)/h)."""
+    return MddsState(float(theta0_rad), 0.0, 0.0, False)
+
+
+def step(params: MddsParams, state: MddsState, theta_meas_rad: float, ref: Reference) -> tuple[MddsState, float]:
+    """One sample of MDDS; returns (new state, u_v limited to ±u_limit_v)."""
+    h = params.h_s
+    c1 = params.c1_1_s
+    bh = params.b_bar * h
+    omega = (theta_meas_rad - state.theta_prev_rad) / h
+    x1 = ref.theta_rad - theta_meas_rad
+    x2 = ref.omega_rad_s - omega
+    u_es = state.u_es_v
+    if state.primed:
+        u_es = u_es - (x2 - state.x2_star_rad_s) / bh
+    f = ref.alpha_rad_s2 + params.a_1_s * omega
+    sliding = c1 * (x1 + h * x2)
+    u = -f / params.b_bar - (sliding + x2) / bh + u_es
+    u_v = clamp(u, params.u_limit_v)
+    x2_star_next = -sliding
+    if params.anti_windup:
+        # What the plant will really do next: the limited command, not the computed one.
+        x2_star_next += bh * (u_v - u)
+    return MddsState(theta_meas_rad, x2_star_next, u_es, True), u_v
+
+
+def choose_b_bar(b_identified: float, margin: float = B_BAR_MARGIN) -> float:
+    """b̄ for an identified input gain b > 0 [rad/(s²·V)]: returns -margin·b (< 0).
+
+    Rule |b̄| >= 1.5·b: with the velocity from backward differences the estimate u_es arrives one
+    sample late and |b̄| = b sits at the edge of a limit cycle (chatter of several volts);
+    assuming a larger gain under-corrects each sample and damps it. The TDC stability condition is
+    0 < b / |b̄| < 2, so margin must exceed 0.5; 1.5 also tolerates b rising ~19 % with the arm
+    pose and falling ~26 % with payload. margin: > 0.5, default 1.5.
+    """
+    b = check_positive("b_identified", b_identified)
+    margin = check_positive("margin", margin)
+    if margin <= 0.5:
+        raise ControlParamError(f"margin must be > 0.5 (b/|b_bar| < 2 for stability), not {margin:g}")
+    return -margin * b
