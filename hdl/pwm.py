@@ -1,0 +1,199 @@
+"""Center-aligned PWM: one shared triangle counter, compares loaded at the period boundary."""
+
+from amaranth import Module, Mux, Signal, signed
+from amaranth.lib import data, wiring
+from amaranth.lib.wiring import In, Out
+
+from deltaservo.hdl.formats import COMMAND_BITS, COMMAND_FRAC_BITS
+
+__all__ = ["CenterAlignedPwm", "PwmConfigError", "MUL_CYCLES_PER_CHANNEL", "min_top_cycles"]
+
+#: clocks the shared serial multiplier spends on one channel (1 load + 16 shift-add steps)
+MUL_CYCLES_PER_CHANNEL = 1 + COMMAND_BITS
+
+_MAX_CHANNELS = 16
+
+
+class PwmConfigError(ValueError):
+    """A constructor argument of :class:`CenterAlignedPwm` out of range."""
+
+
+def min_top_cycles(n_channels: int) -> int:
+    """Smallest ``top_cycles`` for which every period takes the duties sampled in the one before."""
+    return MUL_CYCLES_PER_CHANNEL * n_channels + 1
+
+
+class CenterAlignedPwm(wiring.Component):
+    """Center-aligned PWM for ``n_channels`` outputs sharing one up/down counter.
+
+    One clock domain, ``sync``. A period is ``2·top`` clocks (``f_pwm = f_clk / (2·top)``): the
+    counter runs ``top .. 1`` then ``1 .. top`` (the 0..top..0 triangle, mirrored), and a channel
+    with compare ``c`` is high while counter ``<= c``: ``2·c`` clocks per period, one pulse centred
+    on the middle of the period, the same centre for every channel.
+
+    Compare ``c = floor(|duty| · top / 2**15)``, 0..top, from a shared serial multiplier. The duty
+    resolution is ``1/top`` (one compare step = 2 clocks of high time; 40 ns at 50 MHz).
+
+    Parameters
+    ----------
+    n_channels : int, 1..16
+
+    Inputs
+    ------
+    top_cycles : In(16)
+        Half period in clocks, 1..65535. 0 stops the channels (all outputs low) and runs the
+        counter with 2-clock periods until a non-zero value is taken.
+    duty : In(ArrayLayout(signed(16), n_channels))
+        SQ1.15 command per channel: duty fraction ``|duty| / 2**15`` (-32768 → 100 %), sign → DIR.
+    mode : In(1)
+        0 = sign-magnitude: ``pwm_h`` = PWM, ``pwm_l`` = 0, ``dir`` = sign.
+        1 = complementary pair: ``pwm_h`` = PWM, ``pwm_l`` = its complement, each rising edge
+        delayed by ``deadtime_cycles`` (both low for exactly that many clocks after each edge of
+        the ideal PWM; never both high), ``dir`` = sign (selects the bridge leg). Live, not
+        period-synchronised.
+    deadtime_cycles : In(8)
+        Dead time in clocks, 0..255 (mode 1 only). Live.
+    safe : In(1)
+        1 = every output low, all on the same clock edge, one clock after ``safe`` rises. After
+        ``safe`` falls the outputs stay low until the next period starts.
+
+    Outputs
+    -------
+    pwm_h, pwm_l, dir : Out(n_channels)
+        Registered pins, reset 0 (low until the first computed period).
+    period_start : Out(1)
+        High in the first clock of each period as seen on the pins (the clock the new compares
+        first show), reset 0.
+
+    Timing
+    ------
+    ``duty`` and ``top_cycles`` are sampled together, for every channel at once, in the clock the
+    counter turns (the middle of the period); the compares computed from them reach the pins at
+    the start of the next period, ``top + 2`` clocks later. So a new ``duty`` shows within
+    ``top + 2`` .. ``3·top + 2`` clocks, a whole pulse at a time: a change mid-period never alters
+    the running period. This holds for ``top >= min_top_cycles(n_channels)`` (``17·n + 1``, 52 for
+    three channels); below it the multiplier is still busy at the boundary and the compares are
+    refreshed every second period (still whole, coherent sets). After reset the first computed
+    period starts within ``2·min_top_cycles`` clocks.
+    """
+
+    def __init__(self, n_channels=3):
+        if isinstance(n_channels, bool) or not isinstance(n_channels, int) \
+                or not 1 <= n_channels <= _MAX_CHANNELS:
+            raise PwmConfigError(f"n_channels must be an integer in 1..{_MAX_CHANNELS}, not {n_channels!r}")
+        self.n_channels = n_channels
+        #: smallest top_cycles with a fresh compare set every period
+        self.min_top_cycles = min_top_cycles(n_channels)
+        super().__init__({
+            "top_cycles": In(16),
+            "duty": In(data.ArrayLayout(signed(COMMAND_BITS), n_channels)),
+            "mode": In(1),
+            "deadtime_cycles": In(8),
+            "safe": In(1),
+            "pwm_h": Out(n_channels),
+            "pwm_l": Out(n_channels),
+            "dir": Out(n_channels),
+            "period_start": Out(1),
+        })
+
+    def elaborate(self, platform):
+        m = Module()
+        n = self.n_channels
+        w = COMMAND_BITS
+        assert COMMAND_FRAC_BITS == w - 1  # the multiplier keeps bits [30:15] of the product
+
+        # --- shared triangle counter: r = top..1 (up half), 1..top (down half) ---
+        r = Signal(16, init=1)
+        top = Signal(16, init=1)
+        down = Signal()
+        off = Signal(init=1)
+        at_one = r == 1
+        at_top = r == top
+        turn = ~down & at_one
+        boundary = down & at_top
+
+        # --- serial multiplier state ---
+        snap_duty = Signal(data.ArrayLayout(signed(w), n))
+        snap_top = Signal(16)
+        snap_off = Signal()
+        mul_busy = Signal()
+        ready = Signal()
+        ch = Signal(range(n))
+        step = Signal(range(w + 1))
+        a = Signal(w)
+        acc = Signal(16)
+        next_c = Signal(data.ArrayLayout(16, n))
+        next_sign = Signal(n)
+
+        # --- per-period compare set ---
+        cmp = Signal(data.ArrayLayout(16, n))
+        sign = Signal(n)
+
+        with m.If(down):
+            with m.If(at_top):
+                m.d.sync += down.eq(0)
+                with m.If(ready):
+                    m.d.sync += [r.eq(snap_top), top.eq(snap_top), off.eq(snap_off),
+                                 cmp.eq(next_c), sign.eq(next_sign), ready.eq(0)]
+                with m.Else():
+                    m.d.sync += r.eq(top)
+            with m.Else():
+                m.d.sync += r.eq(r + 1)
+        with m.Else():
+            with m.If(at_one):
+                m.d.sync += down.eq(1)
+            with m.Else():
+                m.d.sync += r.eq(r - 1)
+
+        # c = floor(|d|·top / 2**15), LSB-first shift-add. A negative d is fed as ~d = |d| - 1
+        # with the accumulator preset to top, so no negation adder is needed.
+        top_zero = self.top_cycles == 0
+        with m.If(turn & ~mul_busy & ~ready):
+            m.d.sync += [snap_duty.eq(self.duty), snap_top.eq(self.top_cycles | top_zero),
+                         snap_off.eq(top_zero), mul_busy.eq(1), ch.eq(0), step.eq(0)]
+        with m.Elif(mul_busy):
+            with m.If(step == 0):
+                d = snap_duty.as_value().word_select(ch, w)
+                neg = d[w - 1]
+                m.d.sync += [a.eq(d ^ Mux(neg, (1 << w) - 1, 0)),
+                             acc.eq(Mux(neg, snap_top, 0)), step.eq(1)]
+                m.d.sync += next_sign.bit_select(ch, 1).eq(neg)
+            with m.Else():
+                total = Signal(17)
+                m.d.comb += total.eq(acc + Mux(a[0], snap_top, 0))
+                m.d.sync += [acc.eq(total[1:]), a.eq(a >> 1)]
+                with m.If(step == w):
+                    m.d.sync += next_c.as_value().word_select(ch, 16).eq(total[:16])
+                    with m.If(ch == n - 1):
+                        m.d.sync += [mul_busy.eq(0), ready.eq(1)]
+                    with m.Else():
+                        m.d.sync += [ch.eq(ch + 1), step.eq(0)]
+                with m.Else():
+                    m.d.sync += step.eq(step + 1)
+
+        # --- outputs ---
+        blocked = Signal(init=1)
+        with m.If(self.safe):
+            m.d.sync += blocked.eq(1)
+        with m.Elif(boundary):
+            m.d.sync += blocked.eq(0)
+        gate = ~(self.safe | blocked | off)
+
+        m.d.sync += self.period_start.eq(~down & at_top)
+
+        for i in range(n):
+            h = Signal(name=f"ideal{i}")
+            hq = Signal(name=f"ideal_q{i}")
+            dt = Signal(8, name=f"deadtime{i}")
+            dt_next = Signal(8, name=f"deadtime_next{i}")
+            m.d.comb += h.eq(r <= cmp[i])
+            m.d.comb += dt_next.eq(Mux(h != hq, self.deadtime_cycles, Mux(dt == 0, 0, dt - 1)))
+            m.d.sync += [hq.eq(h), dt.eq(dt_next)]
+            quiet = dt_next == 0
+            with m.If(self.mode):
+                m.d.sync += [self.pwm_h[i].eq(gate & h & quiet), self.pwm_l[i].eq(gate & ~h & quiet)]
+            with m.Else():
+                m.d.sync += [self.pwm_h[i].eq(gate & h), self.pwm_l[i].eq(0)]
+            m.d.sync += self.dir[i].eq(gate & sign[i])
+
+        return m
