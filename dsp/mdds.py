@@ -29,8 +29,7 @@ from deltaservo.dsp.control import ControlParamError, Reference, check_finite, c
 
 __all__ = ["MddsParams", "MddsState", "initial_state", "step", "choose_b_bar", "B_BAR_MARGIN"]
 
-#: Default |b̄| / b_identified. With backward-difference velocity |b̄| = b gives a chattering limit
-#: cycle (about ±7 V); >= 1.5 is smooth (TDC rule: b / |b̄| must lie in (0, 2), and well inside).
+#: Smallest and default |b̄| / b_identified (see :func:`choose_b_bar`).
 B_BAR_MARGIN = 1.5
 
 
@@ -110,14 +109,16 @@ def step(params: MddsParams, state: MddsState, theta_meas_rad: float, ref: Refer
 def choose_b_bar(b_identified: float, margin: float = B_BAR_MARGIN) -> float:
     """b̄ for an identified input gain b > 0 [rad/(s²·V)]: returns -margin·b (< 0).
 
-    Rule |b̄| >= 1.5·b: with the velocity from backward differences the estimate u_es arrives one
-    sample late and |b̄| = b sits at the edge of a limit cycle (chatter of several volts);
-    assuming a larger gain under-corrects each sample and damps it. The TDC stability condition is
-    0 < b / |b̄| < 2, so margin must exceed 0.5; 1.5 also tolerates b rising ~19 % with the arm
-    pose and falling ~26 % with payload. margin: > 0.5, default 1.5.
+    Rule |b̄| >= 1.5·b (margin >= 1.5, default 1.5). With exact velocity TDC/MDDS is stable for
+    0 < b/|b̄| < 2; with the backward-difference velocity the measured velocity lags half a sample,
+    and the one-step law's closed loop (linearised, h = 1 ms, c1 = 20) is unstable below
+    |b̄| ≈ 1.40·b for a = 53.5 1/s (≈ 1.60·b for a pure double integrator): |b̄| = b is a
+    ±7-9 V limit cycle once saturation bounds it. At 1.5·b the loop rings at ≈ 165 Hz, decaying
+    with ≈ 67 ms; at 2·b the ring decays with ≈ 17 ms. Larger margins also absorb b rising ~19 %
+    with the arm pose, at the price of a slower disturbance estimate.
     """
     b = check_positive("b_identified", b_identified)
-    margin = check_positive("margin", margin)
-    if margin <= 0.5:
-        raise ControlParamError(f"margin must be > 0.5 (b/|b_bar| < 2 for stability), not {margin:g}")
+    margin = check_finite("margin", margin)
+    if margin < B_BAR_MARGIN:
+        raise ControlParamError(f"margin must be >= {B_BAR_MARGIN:g} (|b_bar| >= 1.5*b), not {margin:g}")
     return -margin * b
