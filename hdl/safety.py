@@ -33,9 +33,10 @@ class SafetyMonitor(wiring.Component):
     watchdog_strobes : In(16)
         N: trip when N consecutive sample periods (strobe to strobe) end without an
         ``applied`` pulse; an ``applied`` in the strobe cycle counts for the period that the
-        strobe ends; the interval from reset to the first strobe counts as a period.
-        0 = watchdog off (its period count is then held at 0, so turning it on starts
-        afresh). Trip latency: ``safe`` is 1 in the cycle after that N-th strobe.
+        strobe ends. Reset and a disabled watchdog count as an applied commit, so the period
+        in which the watchdog is switched on (or reset ends) is never counted as empty.
+        0 = watchdog off. Trip latency: ``safe`` is 1 in the cycle after that N-th strobe
+        (``WATCHDOG_RESPONSE_CYCLES``), ``fault_watchdog`` the cycle after that.
     estop_n : In(1)
         Raw asynchronous e-stop pin, active low, 2-FF synchronised (synchroniser init 1,
         not reset). Response: ``safe`` is 1 ``ESTOP_RESPONSE_CYCLES`` = 2 cycles after the
@@ -80,9 +81,11 @@ class SafetyMonitor(wiring.Component):
         m.submodules.estop_sync = FFSynchronizer(self.estop_n, estop_n_sync, init=1, stages=2)
 
         # Consecutive sample periods ended without an applied commit; `fed` remembers an
-        # applied pulse in the running period so its closing strobe does not count.
+        # applied pulse in the running period so its closing strobe does not count. Reset and
+        # a disabled watchdog count as fed: the first (partial) period is never held against
+        # the firmware.
         missed = Signal(16)
-        fed = Signal()
+        fed = Signal(init=1)
         wd_on = self.watchdog_strobes != 0
 
         with m.If(~wd_on | self.applied):
@@ -90,7 +93,9 @@ class SafetyMonitor(wiring.Component):
         with m.Elif(self.strobe & ~fed & (missed != _U16_MAX)):
             m.d.sync += missed.eq(missed + 1)
 
-        with m.If(self.strobe):
+        with m.If(~wd_on):
+            m.d.sync += fed.eq(1)
+        with m.Elif(self.strobe):
             m.d.sync += fed.eq(0)
         with m.Elif(self.applied):
             m.d.sync += fed.eq(1)

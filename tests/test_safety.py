@@ -1,0 +1,216 @@
+"""SafetyMonitor: command watchdog timing, e-stop response, fault records, clear rules."""
+
+import random
+
+import pytest
+from amaranth.sim import Simulator
+
+from deltaservo.hdl.safety import ESTOP_RESPONSE_CYCLES, WATCHDOG_RESPONSE_CYCLES, SafetyMonitor
+
+OUTPUTS = ("safe", "drive_enable", "fault_watchdog", "fault_estop", "fault_seq")
+PERIOD = 10  # strobes at cycles 0, 10, 20, ...
+
+
+def timebase_inputs(cycle):
+    """Hand-derived timebase outputs: strobe every PERIOD clocks from cycle 0; seq = strobes
+    in the cycles before this one."""
+    return {"strobe": int(cycle % PERIOD == 0), "seq": -(-cycle // PERIOD)}
+
+
+def run_cycles(stimulus, n_cycles):
+    """Per cycle: apply ``stimulus(cycle)`` over the defaults, record outputs, tick."""
+    dut = SafetyMonitor()
+    trace = []
+
+    async def testbench(ctx):
+        for cycle in range(n_cycles):
+            inputs = {"applied": 0, "estop_n": 1, "clear": 0, "watchdog_strobes": 0}
+            inputs |= timebase_inputs(cycle) | stimulus(cycle)
+            for name, value in inputs.items():
+                ctx.set(getattr(dut, name), value)
+            trace.append({name: ctx.get(getattr(dut, name)) for name in OUTPUTS})
+            await ctx.tick()
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-6)
+    sim.add_testbench(testbench)
+    sim.run()
+    return trace
+
+
+def first(trace, name, value=1, start=0):
+    return next(c for c in range(start, len(trace)) if trace[c][name] == value)
+
+
+class SafetyModel:
+    """Cycle model of the documented contract."""
+
+    def __init__(self):
+        self.sync = [1, 1]
+        self.missed = 0
+        self.fed = 1
+        self.fault_watchdog = 0
+        self.fault_estop = 0
+        self.fault_seq = 0
+
+    def cycle(self, strobe, applied, seq, watchdog_strobes, estop_n, clear):
+        wd_cause = watchdog_strobes != 0 and self.missed >= watchdog_strobes
+        estop_cause = not self.sync[1]
+        safe = int(bool(self.fault_watchdog or self.fault_estop or wd_cause or estop_cause))
+        out = {"safe": safe, "drive_enable": 1 - safe, "fault_watchdog": self.fault_watchdog,
+               "fault_estop": self.fault_estop, "fault_seq": self.fault_seq}
+        if not (self.fault_watchdog or self.fault_estop) and (wd_cause or estop_cause):
+            self.fault_seq = seq
+        self.fault_watchdog = int(wd_cause or (self.fault_watchdog and not clear))
+        self.fault_estop = int(estop_cause or (self.fault_estop and not clear))
+        if watchdog_strobes == 0 or applied:
+            self.missed = 0
+        elif strobe and not self.fed:
+            self.missed = min(self.missed + 1, 0xFFFF)
+        if watchdog_strobes == 0:
+            self.fed = 1
+        else:
+            self.fed = 0 if strobe else int(self.fed or applied)
+        self.sync = [estop_n, self.sync[0]]
+        return out
+
+
+@pytest.mark.parametrize("n_strobes", [1, 3, 7])
+def test_watchdog_trips_exactly_after_n_periods_without_an_applied_commit(n_strobes):
+    last_applied = 44  # phase 4 of periods 0 .. 4; periods 5, 6, ... stay empty
+
+    def stimulus(cycle):
+        return {"watchdog_strobes": n_strobes,
+                "applied": int(cycle % PERIOD == 4 and cycle <= last_applied)}
+
+    trace = run_cycles(stimulus, 50 + PERIOD * n_strobes + 5)
+    tripping_strobe_cycle = 50 + PERIOD * n_strobes  # ends the N-th empty period
+    assert first(trace, "safe") == tripping_strobe_cycle + WATCHDOG_RESPONSE_CYCLES
+    assert first(trace, "fault_watchdog") == tripping_strobe_cycle + WATCHDOG_RESPONSE_CYCLES + 1
+    assert all(out["drive_enable"] == 1 - out["safe"] for out in trace)
+    # fault_seq holds the number of the tripping strobe (strobe k is at cycle (k - 1) * PERIOD).
+    assert trace[-1]["fault_seq"] == tripping_strobe_cycle // PERIOD + 1
+    assert trace[-1]["fault_estop"] == 0
+
+
+def test_applied_in_the_strobe_cycle_counts_for_the_period_that_strobe_ends():
+    trace = run_cycles(lambda c: {"watchdog_strobes": 1, "applied": int(c % PERIOD == 0 and c > 0)},
+                       200)
+    assert not any(out["safe"] for out in trace)
+
+
+def test_disabled_watchdog_never_trips_and_enabling_it_starts_counting_afresh():
+    trace = run_cycles(lambda c: {"watchdog_strobes": 0 if c < 105 else 2}, 140)
+    # Switched on in period 10 (cycles 100..109), which counts as fed; periods 11 and 12 are
+    # empty, the second ends at the strobe at 130.
+    assert first(trace, "safe") == 130 + WATCHDOG_RESPONSE_CYCLES
+
+
+def test_lowering_watchdog_strobes_below_the_missed_count_trips_at_once():
+    trace = run_cycles(lambda c: {"watchdog_strobes": 50 if c < 43 else 3}, 50)
+    # Empty periods ended by the strobes at 10, 20, 30, 40: 4 >= 3 from cycle 43 on.
+    assert first(trace, "safe") == 43
+
+
+@pytest.mark.parametrize("fall_cycle", [37, 40, 41])
+def test_estop_forces_safe_after_the_documented_response_and_records_fault_seq(fall_cycle):
+    trace = run_cycles(lambda c: {"estop_n": int(c < fall_cycle), "watchdog_strobes": 0}, 60)
+    assert ESTOP_RESPONSE_CYCLES == 2  # 2-FF synchroniser, safe combinational from its output
+    assert first(trace, "safe") == fall_cycle + ESTOP_RESPONSE_CYCLES
+    assert first(trace, "drive_enable", 0) == fall_cycle + ESTOP_RESPONSE_CYCLES
+    assert first(trace, "fault_estop") == fall_cycle + ESTOP_RESPONSE_CYCLES + 1
+    recorded_in = fall_cycle + ESTOP_RESPONSE_CYCLES  # the cycle whose edge sets the flag
+    assert trace[-1]["fault_seq"] == -(-recorded_in // PERIOD)
+
+
+def test_one_cycle_estop_pulse_is_latched_as_a_sticky_fault():
+    trace = run_cycles(lambda c: {"estop_n": int(c != 20)}, 40)
+    assert first(trace, "safe") == 22
+    assert all(out["safe"] and out["fault_estop"] for out in trace[23:])
+
+
+def test_estop_clear_is_refused_while_the_pin_is_held_and_accepted_once_it_is_released():
+    release = 40
+    clears = (10, 30, release, release + 1, release + 2)
+
+    def stimulus(cycle):
+        return {"estop_n": int(not 5 <= cycle < release), "clear": int(cycle in clears)}
+
+    trace = run_cycles(stimulus, 60)
+    assert all(trace[c]["fault_estop"] for c in range(8, release + 3))
+    # The released level reaches the synchroniser output 2 edges later: clear at release + 2 wins.
+    assert first(trace, "fault_estop", 0, start=8) == release + 3
+    assert first(trace, "safe", 0, start=8) == release + 3
+    assert all(out["safe"] == 0 for out in trace[release + 3:])
+
+
+def test_watchdog_clear_is_refused_until_commands_resume_and_then_accepted():
+    clears = (45, 70, 78)
+
+    def stimulus(cycle):
+        return {"watchdog_strobes": 2, "applied": int(cycle == 75), "clear": int(cycle in clears)}
+
+    trace = run_cycles(stimulus, 100)
+    assert first(trace, "fault_watchdog") == 22  # empty periods end at strobes 10 and 20
+    assert all(trace[c]["fault_watchdog"] for c in range(22, 79))
+    assert first(trace, "fault_watchdog", 0, start=22) == 79
+    assert all(out["safe"] == 0 for out in trace[79:])
+    assert trace[-1]["fault_seq"] == 3
+
+
+def test_fault_seq_keeps_the_first_fault_until_every_fault_is_cleared():
+    def stimulus(cycle):
+        return {"watchdog_strobes": 1, "estop_n": int(not 3 <= cycle < 6),
+                "applied": int(cycle in (2, 45, 55)), "clear": int(cycle in (30, 58))}
+
+    trace = run_cycles(stimulus, 80)
+    assert trace[6]["fault_estop"] == 1 and trace[6]["fault_seq"] == 1  # recorded in cycle 5
+    assert trace[22]["fault_watchdog"] == 1 and trace[22]["fault_seq"] == 1  # not overwritten
+    # Clear at 30: e-stop clears, watchdog cause persists; clear at 58 (after applied): clears.
+    assert trace[31]["fault_estop"] == 0 and trace[31]["fault_watchdog"] == 1
+    assert all(trace[c]["safe"] == 0 for c in range(59, 71))
+    # A new trip after the full clear records again: empty period ended by the strobe at 70.
+    assert trace[72]["fault_watchdog"] == 1 and trace[72]["fault_seq"] == 8
+
+
+def test_random_stimulus_matches_the_cycle_model():
+    rng = random.Random(99)
+    inputs = []
+    estop_n = 1
+    for cycle in range(3000):
+        if rng.random() < 0.01:
+            estop_n ^= 1
+        entry = timebase_inputs(cycle) | {
+            "applied": int(rng.random() < 0.06), "watchdog_strobes": 2 if cycle < 2000 else 1,
+            "estop_n": estop_n, "clear": int(rng.random() < 0.05)}
+        inputs.append(entry)
+
+    trace = run_cycles(lambda c: inputs[c], len(inputs))
+    model = SafetyModel()
+    assert trace == [model.cycle(**entry) for entry in inputs]
+    # Both faults must have tripped and cleared more than once for the comparison to mean much.
+    for name in ("fault_watchdog", "fault_estop"):
+        rises = sum(1 for a, b in zip(trace, trace[1:]) if b[name] and not a[name])
+        assert rises >= 3, name
+
+
+def test_missed_period_count_saturates_so_a_long_outage_never_releases_the_watchdog():
+    dut = SafetyMonitor()
+
+    async def testbench(ctx):
+        ctx.set(dut.estop_n, 1)
+        ctx.set(dut.watchdog_strobes, 0xFFFF)
+        ctx.set(dut.strobe, 1)  # a strobe every clock: the fastest way to 2**16 empty periods
+        await ctx.tick().repeat(0xFFFF + 1)
+        assert ctx.get(dut.fault_watchdog) == 1
+        await ctx.tick().repeat(10)  # a wrapping counter would read < 65535 by now
+        ctx.set(dut.clear, 1)
+        await ctx.tick()
+        ctx.set(dut.clear, 0)
+        await ctx.tick()
+        assert ctx.get(dut.fault_watchdog) == 1 and ctx.get(dut.safe) == 1
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-6)
+    sim.add_testbench(testbench)
+    sim.run()
