@@ -201,7 +201,7 @@ def test_missed_period_count_saturates_so_a_long_outage_never_releases_the_watch
         ctx.set(dut.estop_n, 1)
         ctx.set(dut.watchdog_strobes, 0xFFFF)
         ctx.set(dut.strobe, 1)  # a strobe every clock: the fastest way to 2**16 empty periods
-        await ctx.tick().repeat(0xFFFF + 1)
+        await ctx.tick().repeat(0xFFFF + 2)  # first strobe ends the fed reset period
         assert ctx.get(dut.fault_watchdog) == 1
         await ctx.tick().repeat(10)  # a wrapping counter would read < 65535 by now
         ctx.set(dut.clear, 1)
