@@ -66,13 +66,14 @@ class QuadratureDecoder(wiring.Component):
     index_position : signed(position_width), counts, reset 0
         ``position`` as it reads on the clock ``index_latched`` rises (a count edge accepted in the
         same clock as the index edge is included).
-    edge_period_cycles : unsigned(timer_width), clocks, reset all ones
-        Clocks between the last two counted edges. All ones = saturated or fewer than two edges
-        since reset.
-    edge_age_cycles : unsigned(timer_width), clocks, reset all ones
-        Clocks since the last counted edge: 0 on the clock ``position`` shows the edge, then +1
-        per clock, saturating at all ones (= also "no edge since reset"). Illegal transitions do
-        not touch either timer.
+    edge_period_cycles : unsigned(timer_width), clocks, reset 0
+        Clocks between the last two counted edges, 1 .. all ones (saturated). 0 = fewer than two
+        edges since reset. Illegal transitions do not touch either timer.
+    edge_age_cycles : unsigned(timer_width), clocks, reset 0
+        Clocks since the last counted edge (or since reset, before the first one): 0 on the clock
+        ``position`` shows the edge, then +1 per clock, saturating at all ones. For a T-method
+        speed estimate use ``max(edge_period_cycles, edge_age_cycles)`` so that a stopped axis
+        decays towards 0.
     direction : 1 bit, reset 0
         1 = the last counted edge counted up.
 
@@ -83,14 +84,14 @@ class QuadratureDecoder(wiring.Component):
     After reset the filtered levels load the pin levels for ``SETTLE_CYCLES`` clocks without
     counting, so an encoder resting at any state does not produce a count or an illegal transition.
 
-    Maximum count rate: one edge per clock. With pins synchronous to the clock, a stream whose
-    A and B edges are at least 1 clock apart and whose phases each hold every level for at least
-    ``max(filter_cycles, 1)`` clocks is counted without loss, i.e. a uniform quadrature stream up
-    to ``f_clk / max(1, ceil(filter_cycles / 2))`` edges/s (50 M edges/s at 50 MHz, filter off).
-    For truly asynchronous pins allow one clock of sampling uncertainty on each: A-to-B edge
-    spacing >= 2 clocks and levels >= ``filter_cycles + 1`` clocks, i.e. up to
-    ``f_clk / max(2, ceil((filter_cycles + 1) / 2))`` edges/s (25 M edges/s at 50 MHz, filter off
-    or ``filter_cycles <= 3``).
+    Maximum count rate: one edge per clock. Let ``n = max(filter_cycles, 1)``. With pins synchronous
+    to the clock, any motion, reversals included, is counted without loss when successive edges
+    are at least ``n`` clocks apart: ``f_clk / n`` edges/s (50 M edges/s at 50 MHz, filter off).
+    The limit comes from a reversal, where the phase that moved last moves back after one edge
+    spacing; in a constant direction every level lasts two spacings, so edges may come every
+    ``max(1, ceil(filter_cycles / 2))`` clocks. Truly asynchronous pins carry one clock of
+    sampling uncertainty: keep edges at least ``n + 1`` clocks apart, ``f_clk / (n + 1)``
+    edges/s (25 M edges/s at 50 MHz with the filter off or 1).
     """
 
     def __init__(self, position_width=32, *, timer_width=32, error_count_width=16):
@@ -115,8 +116,8 @@ class QuadratureDecoder(wiring.Component):
             "index_armed": Out(1),
             "index_latched": Out(1),
             "index_position": Out(signed(position_width)),
-            "edge_period_cycles": Out(timer_width, init=(1 << timer_width) - 1),
-            "edge_age_cycles": Out(timer_width, init=(1 << timer_width) - 1),
+            "edge_period_cycles": Out(timer_width),
+            "edge_age_cycles": Out(timer_width),
             "direction": Out(1),
         })
 
@@ -181,15 +182,17 @@ class QuadratureDecoder(wiring.Component):
         with m.If(step):
             m.d.sync += self.direction.eq(up)
 
-        # Edge timer: one saturating incrementer feeds both the age and the period capture.
+        # Edge timer: one saturating incrementer feeds both the age and the period capture. The age
+        # resets to 0 like the step does (one flip-flop reset input, no per-bit multiplexer); the
+        # first edge only marks the timer as started, so the period never holds time since reset.
+        timer_started = Signal()
         age_saturated = self.edge_age_cycles.all()
         age_plus_one = Signal(self._timer_width)
         m.d.comb += age_plus_one.eq(self.edge_age_cycles + ~age_saturated)
         with m.If(step):
-            m.d.sync += [
-                self.edge_period_cycles.eq(age_plus_one),
-                self.edge_age_cycles.eq(0),
-            ]
+            m.d.sync += [timer_started.eq(1), self.edge_age_cycles.eq(0)]
+            with m.If(timer_started):
+                m.d.sync += self.edge_period_cycles.eq(age_plus_one)
         with m.Else():
             m.d.sync += self.edge_age_cycles.eq(age_plus_one)
 
@@ -207,12 +210,15 @@ class QuadratureDecoder(wiring.Component):
         # Saturating error counters; clear first, then add this clock's events.
         glitch_events = Signal(2)
         m.d.comb += glitch_events.eq(glitch[0] + glitch[1] + glitch[2])
-        for counter, flag, events in ((self.illegal_count, self.illegal_flag, illegal),
-                                      (self.glitch_count, self.glitch_flag, glitch_events)):
-            base = Mux(self.clear, 0, counter)
-            total = Signal(self._error_count_width + 1)
-            m.d.comb += total.eq(base + events)
-            m.d.sync += counter.eq(Mux(total[-1], (1 << self._error_count_width) - 1, total[:-1]))
+        with m.If(self.clear):
+            m.d.sync += self.illegal_count.eq(illegal)
+        with m.Elif(illegal & ~self.illegal_count.all()):
+            m.d.sync += self.illegal_count.eq(self.illegal_count + 1)
+        base = Mux(self.clear, 0, self.glitch_count)
+        total = Signal(self._error_count_width + 1)
+        m.d.comb += total.eq(base + glitch_events)
+        m.d.sync += self.glitch_count.eq(Mux(total[-1], (1 << self._error_count_width) - 1, total[:-1]))
+        for flag, events in ((self.illegal_flag, illegal), (self.glitch_flag, glitch_events)):
             m.d.sync += flag.eq((flag & ~self.clear) | (events != 0))
 
         return m

@@ -40,8 +40,9 @@ class ReferenceDecoder:
         self.illegal_flag = self.glitch_flag = 0
         self.armed = self.latched = 0
         self.index_count = 0
-        self.last_edge_clock = None   # clock number at which the last counted edge was registered
-        self.period = None
+        self.last_edge_clock = 0      # clock at which the last counted edge was registered (or reset)
+        self.edges = 0
+        self.period = 0
         self.up = 0
 
     def step(self, a, b, index, filter_cycles, index_arm=0, clear=0):
@@ -66,8 +67,9 @@ class ReferenceDecoder:
         if delta in (1, 3):
             self.up = int(delta == 1)
             self.count += 1 if delta == 1 else -1
-            if self.last_edge_clock is not None:
+            if self.edges:
                 self.period = self.clocks - self.last_edge_clock
+            self.edges += 1
             self.last_edge_clock = self.clocks
         illegal = int(delta == 2)
         if clear:
@@ -87,10 +89,6 @@ class ReferenceDecoder:
 
     def outputs(self):
         timer_max = (1 << self.tw) - 1
-        if self.last_edge_clock is None:
-            age = timer_max
-        else:
-            age = min(self.clocks - self.last_edge_clock, timer_max)
         return {
             "position": wrap_signed(self.count, self.pw),
             "illegal_count": self.illegal,
@@ -100,8 +98,8 @@ class ReferenceDecoder:
             "index_armed": self.armed,
             "index_latched": self.latched,
             "index_position": wrap_signed(self.index_count, self.pw),
-            "edge_period_cycles": timer_max if self.period is None else min(self.period, timer_max),
-            "edge_age_cycles": age,
+            "edge_period_cycles": min(self.period, timer_max),
+            "edge_age_cycles": min(self.clocks - self.last_edge_clock, timer_max),
             "direction": self.up,
         }
 
@@ -271,7 +269,8 @@ def test_both_phases_changing_together_is_counted_illegal_not_motion():
     got = check_against_reference(stimulus)
     after_first = got[len(START) + 5]
     assert (after_first["position"], after_first["illegal_count"], after_first["illegal_flag"]) == (0, 1, 1)
-    assert after_first["edge_age_cycles"] == (1 << 32) - 1   # no motion: the timer never started
+    assert after_first["edge_age_cycles"] == len(START) + 6   # no motion: still time since reset
+    assert after_first["edge_period_cycles"] == 0
     assert (got[-1]["position"], got[-1]["illegal_count"]) == (1, 2)
 
 
@@ -397,11 +396,12 @@ def test_edge_period_is_the_spacing_of_the_last_two_edges_and_age_counts_from_th
         stimulus += hold(gap, *STATE[phase])
     stimulus += hold(10, *STATE[phase])
     got = check_against_reference(stimulus)
-    assert got[0]["edge_period_cycles"] == got[0]["edge_age_cycles"] == (1 << 32) - 1  # reset
+    assert [r["edge_age_cycles"] for r in got[:3]] == [1, 2, 3]   # time since reset, no edge yet
+    assert got[0]["edge_period_cycles"] == 0
     edges = [i for i in range(1, len(got)) if got[i]["position"] != got[i - 1]["position"]]
     assert [edges[i + 1] - edges[i] for i in range(len(edges) - 1)] == gaps[:-1]
     assert [got[e]["edge_period_cycles"] for e in edges[1:]] == gaps[:-1]
-    assert got[edges[0]]["edge_period_cycles"] == (1 << 32) - 1   # one edge: no period yet
+    assert got[edges[0]]["edge_period_cycles"] == 0   # one edge: no period yet
     assert [got[edges[-1] + k]["edge_age_cycles"] for k in range(6)] == list(range(6))
 
 
