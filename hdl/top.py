@@ -1,0 +1,251 @@
+"""``ServoCore``: the cores of the servo FPGA behind one Wishbone register bank.
+
+Data flow per sample period (``sync`` clocks; ``t0`` = strobe cycle, phase 0)::
+
+    t0      strobe: every axis' POSITION, EDGE_PERIOD/AGE_CYCLES, ENC_ERRORS, ENC_STATUS,
+            INDEX_POSITION and SEQ are latched on the edge ending t0 (one edge for all axes)
+    t0+1    snapshot readable on the bus; irq pin high (STATUS.irq_pending)
+    ...     firmware reads the snapshot, writes COMMAND_i, writes TRIGGER.irq_ack|commit
+    tc      commit pulse (clock after the TRIGGER write request) -> CommandPath staged set
+    ta      apply edge (APPLY_DELAY_CYCLES = d >= 1: edge ending phase d; d = 0: tc + 1);
+            ``active`` changes for every axis on that one edge, ``applied`` pulses
+    ta+1    DAC: the SPI transfer of all channels starts (Ad5754Master ``start``), LDAC at its
+            end updates every channel at once. PWM: compares load at the next counter == 0.
+
+Safe state (``SafetyMonitor.safe``: watchdog or e-stop): PWM outputs low at once, drive_enable low,
+and a DAC update with the 0 V code (0x0000) on every channel starts as soon as the DAC is idle;
+while safe, every DAC update sends 0 V whatever the command.
+
+The register map is :func:`~deltaservo.hdl.regmap.build_register_map` of the same parameters
+(``self.regmap``). Pins (all ``sync``-domain, except the raw encoder and e-stop inputs, which the
+cores synchronise): ``bus`` (Wishbone slave, see :mod:`~deltaservo.hdl.bank`), ``enc_a``, ``enc_b``,
+``enc_index: In(n_axes)``, ``estop_n: In(1)`` (active low), with a DAC: ``dac_sclk``,
+``dac_sdin``, ``dac_sync_n``, ``dac_ldac_n: Out(n_dacs)`` (one AD5754R per 4 axes), with PWM:
+``pwm_h``, ``pwm_l``, ``pwm_dir: Out(n_axes)``, then ``drive_enable: Out(1)``, ``irq: Out(1)``.
+"""
+
+from __future__ import annotations
+
+from amaranth import Module, Mux, Signal, signed
+from amaranth.lib import wiring
+from amaranth.lib.wiring import In, Out
+
+from deltaservo.hdl.bank import RegisterBank, wishbone_signature
+from deltaservo.hdl.command import CommandPath
+from deltaservo.hdl.dac import Ad5754Master
+from deltaservo.hdl.formats import COMMAND_BITS
+from deltaservo.hdl.pwm import CenterAlignedPwm
+from deltaservo.hdl.quadrature import QuadratureDecoder
+from deltaservo.hdl.regmap import (DEFAULT_CLK_HZ, DEFAULT_PWM_FREQUENCY_HZ, DEFAULT_SAMPLE_RATE_HZ,
+                                   build_register_map)
+from deltaservo.hdl.safety import SafetyMonitor
+from deltaservo.hdl.timebase import SampleTimebase
+
+__all__ = ["ServoCore", "DAC_CHANNELS"]
+
+#: channels per AD5754R
+DAC_CHANNELS = 4
+
+
+class ServoCore(wiring.Component):
+    """Top level: ``n_axes`` (1..8) encoder inputs, command outputs ``output`` ("dac", "pwm",
+    "both"), Wishbone slave. ``clk_hz`` (integer Hz, ≥ 1 MHz) sets CLK_HZ and the reset values
+    of SAMPLE_PERIOD_CYCLES (``sample_rate_hz``), PWM_TOP_CYCLES (``pwm_frequency_hz``) and
+    DAC_SCLK_DIV (SCLK ≤ 30 MHz). Bad parameters raise ValueError naming the value.
+
+    Latencies: strobe -> snapshot readable and irq high: 1 clock. Bus read: ack and data 1 clock
+    after the request. Commit -> ``active``: see :class:`~deltaservo.hdl.command.CommandPath`.
+    ``applied`` -> DAC ``start``: 1 clock when the DAC is idle.
+    """
+
+    def __init__(self, n_axes: int = 3, clk_hz: int = DEFAULT_CLK_HZ, output: str = "both", *,
+                 sample_rate_hz: float = DEFAULT_SAMPLE_RATE_HZ,
+                 pwm_frequency_hz: float = DEFAULT_PWM_FREQUENCY_HZ):
+        try:
+            self.regmap = build_register_map(n_axes, clk_hz, output, sample_rate_hz=sample_rate_hz,
+                                             pwm_frequency_hz=pwm_frequency_hz)
+        except ValueError:
+            self._MustUse__silence = True  # a rejected constructor call is not an unused design
+            raise
+        self.n_axes = n_axes
+        self.n_dacs = -(-n_axes // DAC_CHANNELS) if self.regmap.has_dac else 0
+        members = {
+            "bus": In(wishbone_signature(self.regmap.addr_width)),
+            "enc_a": In(n_axes),
+            "enc_b": In(n_axes),
+            "enc_index": In(n_axes),
+            "estop_n": In(1, init=1),
+        }
+        if self.regmap.has_dac:
+            members |= {
+                "dac_sclk": Out(self.n_dacs),
+                "dac_sdin": Out(self.n_dacs),
+                "dac_sync_n": Out(self.n_dacs, init=(1 << self.n_dacs) - 1),
+                "dac_ldac_n": Out(self.n_dacs, init=(1 << self.n_dacs) - 1),
+            }
+        if self.regmap.has_pwm:
+            members |= {"pwm_h": Out(n_axes), "pwm_l": Out(n_axes), "pwm_dir": Out(n_axes)}
+        members |= {"drive_enable": Out(1), "irq": Out(1)}
+        super().__init__(members)
+
+    def _field(self, value, register, name):
+        f = self.regmap.definition(register).field(name)
+        return value[f.lsb:f.lsb + f.width]
+
+    def elaborate(self, platform):
+        m = Module()
+        rm, n = self.regmap, self.n_axes
+        m.submodules.bank = bank = RegisterBank(rm)
+        wiring.connect(m, wiring.flipped(self.bus), bank.bus)
+        m.submodules.timebase = tb = SampleTimebase()
+        m.submodules.command = cmd = CommandPath(n)
+        m.submodules.safety = saf = SafetyMonitor()
+        decs = []
+        for i in range(n):
+            dec = QuadratureDecoder()
+            m.submodules[f"quadrature{i}"] = dec
+            decs.append(dec)
+
+        trig = bank.trigger
+        irq_ack = self._field(trig, "TRIGGER", "irq_ack")
+        commit = self._field(trig, "TRIGGER", "commit")
+        clear_faults = self._field(trig, "TRIGGER", "clear_faults")
+        clear_enc = self._field(trig, "TRIGGER", "clear_enc_errors")
+        index_arm = self._field(trig, "TRIGGER", "index_arm")
+
+        m.d.comb += [
+            tb.period_cycles.eq(bank.sample_period_cycles),
+            tb.enable.eq(self._field(bank.control, "CONTROL", "enable")),
+            tb.irq_ack.eq(irq_ack),
+            self.irq.eq(tb.irq),
+        ]
+
+        # The bank's write strobe comes when its copy holds the new word: forward that copy.
+        wr_axis = Signal(range(n))
+        for i in range(n):
+            with m.If(bank.command_wstb[i]):
+                m.d.comb += wr_axis.eq(i)
+        m.d.comb += [
+            cmd.wr_en.eq(bank.command_wstb.any()),
+            cmd.wr_axis.eq(wr_axis),
+            cmd.wr_data.eq(bank.command.as_value().word_select(wr_axis, COMMAND_BITS)),
+            cmd.commit.eq(commit),
+            cmd.seq.eq(tb.seq),
+            cmd.phase_cycles.eq(tb.phase_cycles),
+            cmd.apply_delay_cycles.eq(bank.apply_delay_cycles),
+        ]
+
+        m.d.comb += [
+            saf.strobe.eq(tb.strobe),
+            saf.applied.eq(cmd.applied),
+            saf.seq.eq(tb.seq),
+            saf.watchdog_strobes.eq(bank.watchdog_strobes),
+            saf.estop_n.eq(self.estop_n),
+            saf.clear.eq(clear_faults),
+            self.drive_enable.eq(saf.drive_enable),
+        ]
+
+        # Snapshot: every axis on the edge that ends the strobe cycle.
+        seq_snap = Signal(32)
+        with m.If(tb.strobe):
+            m.d.sync += seq_snap.eq(tb.seq + 1)  # the strobe's own number (seq increments on it)
+        m.d.comb += bank.seq.eq(seq_snap)
+        for i, dec in enumerate(decs):
+            m.d.comb += [
+                dec.a.eq(self.enc_a[i]),
+                dec.b.eq(self.enc_b[i]),
+                dec.index.eq(self.enc_index[i]),
+                dec.filter_cycles.eq(bank.filter_cycles[i]),
+                dec.index_arm.eq(index_arm[i]),
+                dec.clear.eq(clear_enc),
+            ]
+            snaps = {
+                "position": dec.position,
+                "edge_period_cycles": dec.edge_period_cycles,
+                "edge_age_cycles": dec.edge_age_cycles,
+                "index_position": dec.index_position,
+            }
+            errors = self._pack(m, "ENC_ERRORS", f"_{i}", illegal_count=dec.illegal_count, glitch_count=dec.glitch_count)
+            status = self._pack(m, "ENC_STATUS", f"_{i}", illegal_flag=dec.illegal_flag, glitch_flag=dec.glitch_flag,
+                                index_armed=dec.index_armed, index_latched=dec.index_latched,
+                                direction=dec.direction)
+            snaps |= {"enc_errors": errors, "enc_status": status}
+            for port, value in snaps.items():
+                reg = Signal(len(value), name=f"snap_{port}_{i}")
+                with m.If(tb.strobe):
+                    m.d.sync += reg.eq(value)
+                m.d.comb += getattr(bank, port)[i].eq(reg)
+
+        bus_error = bank.bus_error.any()
+        dac_busy = Signal()
+        m.d.comb += [
+            bank.applied_seq.eq(cmd.applied_seq),
+            bank.fault_seq.eq(saf.fault_seq),
+            bank.late_commit_count.eq(cmd.late_commit_count),
+            bank.irq_overrun_count.eq(tb.irq_overrun_count),
+            bank.status.eq(self._pack(
+                m, "STATUS", irq_pending=tb.irq, safe=saf.safe, drive_enable=saf.drive_enable,
+                fault_watchdog=saf.fault_watchdog, fault_estop=saf.fault_estop,
+                commit_pending=cmd.commit_pending, bus_error=bus_error, dac_busy=dac_busy)),
+        ]
+
+        if rm.has_dac:
+            self._elaborate_dac(m, bank, cmd, saf, dac_busy)
+        if rm.has_pwm:
+            m.submodules.pwm = pwm = CenterAlignedPwm(n_channels=n)
+            m.d.comb += [
+                pwm.top_cycles.eq(bank.pwm_top_cycles),
+                pwm.duty.eq(cmd.active),
+                pwm.mode.eq(self._field(bank.pwm_config, "PWM_CONFIG", "mode")),
+                pwm.deadtime_cycles.eq(self._field(bank.pwm_config, "PWM_CONFIG", "deadtime_cycles")),
+                pwm.safe.eq(saf.safe),
+                self.pwm_h.eq(pwm.pwm_h),
+                self.pwm_l.eq(pwm.pwm_l),
+                self.pwm_dir.eq(pwm.dir),
+            ]
+        return m
+
+    def _elaborate_dac(self, m, bank, cmd, saf, dac_busy):
+        # An update is owed after every apply and when the safe state begins; it starts as soon
+        # as the DAC is idle, so none is lost to a transfer (or the init sequence) in progress.
+        safe_d = Signal()
+        m.d.sync += safe_d.eq(saf.safe)
+        busy = []
+        for j in range(self.n_dacs):
+            dac = Ad5754Master(n_channels=DAC_CHANNELS)
+            m.submodules[f"dac{j}"] = dac
+            owed = Signal(name=f"dac{j}_owed")
+            start = Signal(name=f"dac{j}_start")
+            m.d.comb += start.eq(owed & ~dac.busy)
+            with m.If(cmd.applied | (saf.safe & ~safe_d)):
+                m.d.sync += owed.eq(1)
+            with m.Elif(start):
+                m.d.sync += owed.eq(0)
+            for k in range(DAC_CHANNELS):
+                axis = j * DAC_CHANNELS + k
+                code = Signal(signed(COMMAND_BITS), name=f"dac_code_{axis}")
+                if axis < self.n_axes:
+                    m.d.comb += code.eq(Mux(saf.safe, 0, cmd.active[axis]))
+                m.d.comb += dac.codes[k].eq(code)
+            m.d.comb += [
+                dac.start.eq(start),
+                dac.sclk_div.eq(bank.dac_sclk_div),
+                self.dac_sclk[j].eq(dac.sclk),
+                self.dac_sdin[j].eq(dac.sdin),
+                self.dac_sync_n[j].eq(dac.sync_n),
+                self.dac_ldac_n[j].eq(dac.ldac_n),
+            ]
+            busy.append(dac.busy)
+        any_busy = busy[0]
+        for b in busy[1:]:
+            any_busy = any_busy | b
+        m.d.comb += dac_busy.eq(any_busy)
+
+    def _pack(self, m, register, suffix="", **values):
+        """A register word assembled from named field values (unnamed bits 0)."""
+        reg = self.regmap.definition(register)
+        word = Signal(reg.width, name=f"{register.lower()}_word{suffix}")
+        for name, value in values.items():
+            f = reg.field(name)
+            m.d.comb += word[f.lsb:f.lsb + f.width].eq(value)
+        return word

@@ -1,0 +1,68 @@
+"""``deltaservo hdl``: generate Verilog and register exports, print the register map, estimate size/Fmax."""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["HELP", "add_arguments", "run"]
+
+HELP = "FPGA core: generate Verilog + register map (generate), print an export (regmap), synthesis figures (report)"
+
+_DEVICES = ("ice40-up5k", "ice40-hx8k", "ecp5-25k")
+_FORMATS = ("markdown", "c", "json")
+
+
+def _build_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--axes", type=int, default=3, help="number of axes, 1..8 (default 3)")
+    p.add_argument("--clk-hz", type=int, default=50_000_000, help="sync clock in Hz (default 50000000)")
+    p.add_argument("--output", default="both", help="command outputs: dac, pwm or both (default both)")
+    p.add_argument("--sample-rate-hz", type=float, default=1000.0,
+                   help="reset strobe rate in Hz (default 1000)")
+    p.add_argument("--pwm-hz", type=float, default=20000.0, help="reset PWM frequency in Hz (default 20000)")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="hdl_command", metavar="ACTION", required=True)
+    gen = sub.add_parser("generate", help="write Verilog, C header, registers.md and regmap.json to a folder")
+    _build_options(gen)
+    gen.add_argument("-o", "--out", required=True, help="output folder (created if missing)")
+    reg = sub.add_parser("regmap", help="print (or write) one register-map export")
+    _build_options(reg)
+    reg.add_argument("--format", choices=_FORMATS, default="markdown")
+    reg.add_argument("-o", "--out", help="file to write (default: standard output)")
+    rep = sub.add_parser("report", help="synthesise with yowasp yosys/nextpnr; print LUT/FF use and Fmax")
+    _build_options(rep)
+    rep.add_argument("--device", choices=_DEVICES, default="ice40-up5k")
+    rep.add_argument("--freq-mhz", type=float, default=50.0, help="nextpnr target frequency (default 50)")
+    rep.add_argument("--seed", type=int, default=1, help="nextpnr placement seed (default 1)")
+    rep.add_argument("--keep", help="keep the synthesis files in this folder")
+
+
+def _params(args) -> dict:
+    return {"n_axes": args.axes, "clk_hz": args.clk_hz, "output": args.output,
+            "sample_rate_hz": args.sample_rate_hz, "pwm_frequency_hz": args.pwm_hz}
+
+
+def run(args) -> int:
+    from deltaservo.hdl import generate as gen
+
+    if args.hdl_command == "generate":
+        for path in gen.generate(args.out, **_params(args)):
+            print(path)
+        return 0
+    if args.hdl_command == "regmap":
+        from deltaservo.hdl import export
+        from deltaservo.hdl.regmap import build_register_map
+
+        p = _params(args)
+        rm = build_register_map(p.pop("n_axes"), p.pop("clk_hz"), p.pop("output"), **p)
+        text = {"markdown": export.markdown, "c": export.c_header, "json": export.json_map}[args.format](rm)
+        if args.out:
+            gen.write_text_atomic(args.out, text)
+        else:
+            print(text, end="")
+        return 0
+    report = gen.synth_report(args.device, target_mhz=args.freq_mhz, work_dir=args.keep, seed=args.seed,
+                              **_params(args))
+    print("\n".join(report.lines()))
+    return 0
