@@ -123,8 +123,10 @@ class Ad5754Master(wiring.Component):
     def __init__(self, n_channels=4, *, internal_reference=True):
         if isinstance(n_channels, bool) or not isinstance(n_channels, int) \
                 or not 1 <= n_channels <= _MAX_CHANNELS:
+            self._MustUse__silence = True  # a rejected instance is not an unused design
             raise DacConfigError(f"n_channels must be an integer in 1..{_MAX_CHANNELS}, not {n_channels!r}")
         if not isinstance(internal_reference, bool):
+            self._MustUse__silence = True
             raise DacConfigError(f"internal_reference must be True or False, not {internal_reference!r}")
         self.n_channels = n_channels
         self.internal_reference = internal_reference
@@ -168,8 +170,12 @@ class Ad5754Master(wiring.Component):
         nf_index = Signal.like(frame)
         nf_init = Signal()
         m.d.comb += [nf_index.eq(frame + 1), nf_init.eq(init_seq)]
+        # Frame 0 of an update starts in the cycle the codes are sampled: take it from the port.
+        nf_live = Signal()
+        held_code = hold.as_value().word_select(nf_index, DAC_CODE_BITS)
+        code = Mux(nf_live, self.codes.as_value()[:DAC_CODE_BITS], held_code)
         code_word = Signal(FRAME_BITS)
-        m.d.comb += code_word.eq((nf_index << 16) | hold.as_value().word_select(nf_index, DAC_CODE_BITS))
+        m.d.comb += code_word.eq((nf_index << 16) | code)
         init_word = Mux(nf_index[0], self.init_words[1], self.init_words[0])
         word = Mux(nf_init, init_word, code_word)
 
@@ -198,6 +204,7 @@ class Ad5754Master(wiring.Component):
                 m.d.comb += [self.busy.eq(pending), nf_index.eq(0), nf_init.eq(0)]
                 with m.If(self.start | pending):
                     with m.If(self.start):
+                        m.d.comb += nf_live.eq(1)
                         m.d.sync += hold.eq(self.codes)
                     m.d.sync += [pending.eq(0), div_lim.eq(self.sclk_div)]
                     begin_frame()
