@@ -20,13 +20,14 @@ The register map is :func:`~deltaservo.hdl.regmap.build_register_map` of the sam
 (``self.regmap``). Pins (all ``sync``-domain, except the raw encoder and e-stop inputs, which the
 cores synchronise): ``bus`` (Wishbone slave, see :mod:`~deltaservo.hdl.bank`), ``enc_a``, ``enc_b``,
 ``enc_index: In(n_axes)``, ``estop_n: In(1)`` (active low), with a DAC: ``dac_sclk``,
-``dac_sdin``, ``dac_sync_n``, ``dac_ldac_n: Out(n_dacs)`` (one AD5754R per 4 axes), with PWM:
+``dac_sdin``, ``dac_sync_n``, ``dac_ldac_n: Out(n_dacs)`` (one AD5754R per 4 axes: channel k of
+DAC j is axis 4j + k; only the channels of existing axes are shifted and powered up), with PWM:
 ``pwm_h``, ``pwm_l``, ``pwm_dir: Out(n_axes)``, then ``drive_enable: Out(1)``, ``irq: Out(1)``.
 """
 
 from __future__ import annotations
 
-from amaranth import Module, Mux, Signal, signed
+from amaranth import Module, Mux, Signal
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
@@ -212,7 +213,8 @@ class ServoCore(wiring.Component):
         m.d.sync += safe_d.eq(saf.safe)
         busy = []
         for j in range(self.n_dacs):
-            dac = Ad5754Master(n_channels=DAC_CHANNELS)
+            n_ch = min(DAC_CHANNELS, self.n_axes - j * DAC_CHANNELS)
+            dac = Ad5754Master(n_channels=n_ch)
             m.submodules[f"dac{j}"] = dac
             owed = Signal(name=f"dac{j}_owed")
             start = Signal(name=f"dac{j}_start")
@@ -221,12 +223,9 @@ class ServoCore(wiring.Component):
                 m.d.sync += owed.eq(1)
             with m.Elif(start):
                 m.d.sync += owed.eq(0)
-            for k in range(DAC_CHANNELS):
+            for k in range(n_ch):  # channel k of DAC j is axis 4j + k
                 axis = j * DAC_CHANNELS + k
-                code = Signal(signed(COMMAND_BITS), name=f"dac_code_{axis}")
-                if axis < self.n_axes:
-                    m.d.comb += code.eq(Mux(saf.safe, 0, cmd.active[axis]))
-                m.d.comb += dac.codes[k].eq(code)
+                m.d.comb += dac.codes[k].eq(Mux(saf.safe, 0, cmd.active[axis]))
             m.d.comb += [
                 dac.start.eq(start),
                 dac.sclk_div.eq(bank.dac_sclk_div),
