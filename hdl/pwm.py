@@ -80,6 +80,7 @@ class CenterAlignedPwm(wiring.Component):
     def __init__(self, n_channels=3):
         if isinstance(n_channels, bool) or not isinstance(n_channels, int) \
                 or not 1 <= n_channels <= _MAX_CHANNELS:
+            self._MustUse__silence = True  # a rejected instance is not an unused design
             raise PwmConfigError(f"n_channels must be an integer in 1..{_MAX_CHANNELS}, not {n_channels!r}")
         self.n_channels = n_channels
         #: smallest top_cycles with a fresh compare set every period
