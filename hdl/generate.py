@@ -29,6 +29,7 @@ from deltaservo.hdl.top import ServoCore
 
 __all__ = [
     "TOP_NAME",
+    "VERILATOR_WAIVERS",
     "OUTPUT_FILES",
     "DEVICES",
     "SynthesisToolMissing",
@@ -45,6 +46,17 @@ __all__ = [
 TOP_NAME = "deltaservo_top"
 #: files :func:`generate` writes, in order
 OUTPUT_FILES = (f"{TOP_NAME}.v", "deltaservo_regs.h", "registers.md", "regmap.json")
+
+#: Verilator ``-Wall`` warnings waived for the generated file (``-Wno-<name>``), all style
+#: warnings about how Yosys' ``write_verilog`` spells Amaranth's netlist, none about behaviour:
+VERILATOR_WAIVERS = (
+    "DECLFILENAME",  # one file holds every submodule (``deltaservo_top.bank`` ...)
+    "UNUSEDSIGNAL",  # Amaranth keeps named intermediate wires and unused slices of ports
+    "PROCASSINIT",  # registers carry their reset value as an initialiser and are also assigned
+    "CASEINCOMPLETE",  # FSM/switch ``case`` without ``default`` (defaults are assigned before)
+    "WIDTHEXPAND",  # implicit zero/sign extension of narrow operands, as Amaranth defines it
+    "WIDTHTRUNC",  # ``!x`` on vectors (reduce-bool) and truncating shifts, as Amaranth defines it
+)
 
 #: device name -> (nextpnr tool, nextpnr device arguments, yosys synth command)
 DEVICES = {
