@@ -231,13 +231,13 @@ def identify_step(t_s, u_v, counts, counts_per_rad: float, *, max_noise_ratio: f
     typical = float(np.median(post_dc[post_dc.size // 2:]))
     if typical == 0.0 and float(np.max(post_dc)) == 0.0:
         _fail(f"no motion after the step: encoder_counts stay at {c[k0]:.0f}")
-    jump = int(np.argmax(dc))
-    if dc[jump] > 10.0 * typical + 100.0:
-        _fail(f"encoder_counts jump by {dc[jump]:.0f} counts at t = {t[jump + 1]:g} s (counter wrapped?)")
     tail = c[t.size - max(n_post // 4, 3):]
     if np.all(tail == tail[0]) and np.any(post_dc > 0):
         first = int(np.nonzero(c[k0:] == tail[0])[0][0]) + k0
         _fail(f"encoder_counts stuck at {tail[0]:.0f} from t = {t[first]:g} s while driven (counter saturated?)")
+    jump = int(np.argmax(dc))
+    if dc[jump] > 10.0 * typical + 100.0:
+        _fail(f"encoder_counts jump by {dc[jump]:.0f} counts at t = {t[jump + 1]:g} s (counter wrapped?)")
 
     theta = c / counts_per_rad
     w = np.diff(theta) / dt  # interval velocities; interval j carries u[j]
