@@ -17,7 +17,7 @@ Two ways to compute:
     * generic functions :func:`mul`, :func:`add`, :func:`sub`, :func:`shift`, :func:`cast`
       (formats passed at each call, about 0.3-0.5 µs per call);
     * compiled operation sites :func:`mul_op`, :func:`add_op`, :func:`sub_op`, :func:`cast_op`,
-      :func:`shift_op`: the formats, modes, an optional :class:`Probe` and an optional
+      :func:`shift_op`, :func:`mac_op` (exact sum of products, one cast): the formats, modes, an optional :class:`Probe` and an optional
       :class:`~deltaservo.dsp.target.CycleCounter` are fixed once, and a specialised function
       ``f(a, b) -> int`` (or ``f(a)``) is generated for that site; the uninstrumented one is a
       single expression.
@@ -60,6 +60,7 @@ __all__ = [
     "sub_op",
     "cast_op",
     "shift_op",
+    "mac_op",
     "iq_mpy",
     "iq_rmpy",
     "iq_rsmpy",
@@ -229,17 +230,16 @@ def _narrow(x: int, s: int, out: QFormat, rounding: Rounding, overflow: Overflow
         x = _round_shift(x, s, rounding)
     elif s < 0:
         x = x << -s
-    if probe is not None:
-        probe._bind(out)
-        probe.count += 1
-        if x < probe.min_raw:
-            probe.min_raw = x
-        if x > probe.max_raw:
-            probe.max_raw = x
     lo = out.min_raw
     hi = out.max_raw
     if lo <= x <= hi:
+        if probe is not None:
+            probe._bind(out)
+            probe._seen(x)
         return x
+    if probe is not None:
+        probe._bind(out)
+        probe._seen_over(x)
     if overflow is WRAP:
         if probe is not None:
             probe.wraps += 1
@@ -351,21 +351,28 @@ def _compile(args: str, expr: str, s: int, out: QFormat, rounding: Rounding, ove
         cycles = sum(counter.target.cost(k) for k in charge)
         body.append(f"C.cycles += {cycles}")
     lo, hi, w = out.min_raw, out.max_raw, out.word_bits
-    if probe is not None:
-        probe._bind(out)
-        body.append("P.count += 1")
-        body.append("if x < P.min_raw: P.min_raw = x")
-        body.append("if x > P.max_raw: P.max_raw = x")
-        body.append(f"if {lo} <= x <= {hi}: return x")
-        if overflow is WRAP:
-            body.append("P.wraps += 1")
-        else:
-            body.append("P.saturations += 1")
     if overflow is WRAP:
-        if out.signed:
-            body.append(f"return ((x + {-lo}) & {(1 << w) - 1}) - {-lo}")
-        else:
-            body.append(f"return x & {(1 << w) - 1}")
+        on_hi = on_lo = (f"((x + {-lo}) & {(1 << w) - 1}) - {-lo}" if out.signed
+                         else f"x & {(1 << w) - 1}")
+    else:
+        on_hi, on_lo = str(hi), str(lo)
+    if probe is not None:
+        # lo_in/hi_in: extremes seen within range, initialised inverted to the range ends (see
+        # Probe.reset), so x > hi_in implies x > lo and x < lo_in implies x < hi: a sample costs
+        # two compares in steady state, and only a new extreme is tested against the range.
+        probe._bind(out)
+        event = "wraps" if overflow is WRAP else "saturations"
+        over = [f"    P.{event} += 1",
+                "    if x > P.hi_over: P.hi_over = x",
+                "    if x < P.lo_over: P.lo_over = x"]
+        body += ["if x > P.hi_in:", f"    if x > {hi}:", *("    " + o for o in over),
+                 f"        return {on_hi}", "    P.hi_in = x", "    if x < P.lo_in: P.lo_in = x",
+                 "    return x",
+                 "if x < P.lo_in:", f"    if x < {lo}:", *("    " + o for o in over),
+                 f"        return {on_lo}", "    P.lo_in = x",
+                 "return x"]
+    elif overflow is WRAP:
+        body.append(f"return x if {lo} <= x <= {hi} else {on_hi}")
     else:
         body.append(f"return {hi} if x > {hi} else ({lo} if x < {lo} else x)")
     # P and C become closure cells of the generated function (fast to load, not globals).
@@ -465,6 +472,40 @@ def shift_op(n: int, fmt: QFormat, rounding: Rounding = FLOOR, overflow: Overflo
     return _compile("a", "a", -n, fmt, rounding, overflow, probe, counter, keys, "shift_site")
 
 
+def mac_op(products: Iterable[tuple[QFormat, QFormat]], out_fmt: QFormat,
+           rounding: Rounding = FLOOR, overflow: Overflow = WRAP,
+           addends: Iterable[QFormat] = (), probe: Probe | None = None,
+           counter: CycleCounter | None = None, charge: Iterable[str] | None = None
+           ) -> Callable[..., int]:
+    """Compiled ``f(a0, b0, a1, b1, ..., c0, c1, ...)`` = ONE cast of the exact
+    ``sum(a_i * b_i) + sum(c_j)`` (a wide accumulator, like CMSIS ``arm_pid_q15``'s 64-bit one).
+
+    Not the same as chaining :func:`mul_op` and :func:`add_op`: no product is narrowed before the
+    sum. Charges ``"mul"`` per product, ``"add"`` per further term, then ``"shift"``/``"round"``
+    and ``"sat"`` for the final cast.
+    """
+    _check_modes(rounding, overflow)
+    prods = list(products)
+    adds = list(addends)
+    if not prods and not adds:
+        raise FixedPointError("mac_op needs at least one product or addend, not none")
+    fracs = [fa.frac_bits + fb.frac_bits for fa, fb in prods] + [c.frac_bits for c in adds]
+    f = max(fracs)
+    args, terms = [], []
+    for k, (fr, _) in enumerate(zip(fracs[:len(prods)], prods)):
+        args += [f"a{k}", f"b{k}"]
+        terms.append(f"a{k} * b{k}" if fr == f else f"((a{k} * b{k}) << {f - fr})")
+    for k, fr in enumerate(fracs[len(prods):]):
+        args.append(f"c{k}")
+        terms.append(f"c{k}" if fr == f else f"(c{k} << {f - fr})")
+    s = f - out_fmt.frac_bits
+    keys = (list(charge) if charge is not None else
+            ["mul"] * len(prods) + ["add"] * (len(terms) - 1)
+            + _extra_charges(s, rounding, overflow))
+    return _compile(", ".join(args), " + ".join(terms), s, out_fmt, rounding, overflow, probe,
+                    counter, keys, "mac_site")
+
+
 # --- TI IQmath semantics (32-bit _iq) -------------------------------------------------------------
 
 _I32_MIN = -(1 << 31)
@@ -508,13 +549,15 @@ def iq_sat(x: int, pos: int, neg: int) -> int:
 # --- instrumentation ------------------------------------------------------------------------------
 
 class Probe:
-    """Per-operation-site log: calls, min/max of the ideal (rounded, pre-overflow) raw result,
-    wrap and saturation events. Bound to the site's output format on first use.
+    """Per-operation-site log: min/max of the ideal (rounded, pre-overflow) raw result, wrap and
+    saturation events. Bound to the site's output format on first use; several sites with the
+    same output format may share one probe.
 
-    ``min_raw``/``max_raw`` start at +inf/-inf (no sample yet). Reset with :meth:`reset`.
+    ``min_raw``/``max_raw`` are +inf/-inf until a value is seen. Reset with :meth:`reset`.
+    Sites do not count calls (that would cost a third of the instrumentation).
     """
 
-    __slots__ = ("name", "fmt", "count", "min_raw", "max_raw", "wraps", "saturations")
+    __slots__ = ("name", "fmt", "lo_in", "hi_in", "lo_over", "hi_over", "wraps", "saturations")
 
     def __init__(self, name: str) -> None:
         if not isinstance(name, str) or not name:
@@ -524,32 +567,65 @@ class Probe:
         self.reset()
 
     def reset(self) -> None:
-        self.count = 0
-        self.min_raw: int | float = math.inf
-        self.max_raw: int | float = -math.inf
+        """Forget all samples (keeps the bound format)."""
+        # In-range extremes start inverted at the format's ends (lo_in = max_raw, hi_in =
+        # min_raw): then lo_in <= hi_in exactly when an in-range value was seen, and a compiled
+        # site can test only new extremes against the range (see _compile).
+        fmt = self.fmt
+        self.lo_in: int = fmt.max_raw if fmt else 1
+        self.hi_in: int = fmt.min_raw if fmt else 0
+        self.lo_over: int | float = math.inf
+        self.hi_over: int | float = -math.inf
         self.wraps = 0
         self.saturations = 0
+
+    @property
+    def min_raw(self) -> int | float:
+        """Most negative ideal raw result seen (+inf when none)."""
+        return min(self.lo_in if self.lo_in <= self.hi_in else math.inf, self.lo_over)
+
+    @property
+    def max_raw(self) -> int | float:
+        """Most positive ideal raw result seen (-inf when none)."""
+        return max(self.hi_in if self.lo_in <= self.hi_in else -math.inf, self.hi_over)
+
+    @property
+    def seen(self) -> bool:
+        """True once any value was logged."""
+        return self.min_raw <= self.max_raw
 
     def _bind(self, fmt: QFormat) -> None:
         if self.fmt is None:
             self.fmt = fmt
+            self.reset()
         elif self.fmt != fmt:
             raise FixedPointError(
                 f"probe {self.name!r} is bound to {self.fmt.name}, cannot log a {fmt.name} result")
 
+    def _seen(self, x: int) -> None:
+        if x < self.lo_in:
+            self.lo_in = x
+        if x > self.hi_in:
+            self.hi_in = x
+
+    def _seen_over(self, x: int) -> None:
+        if x < self.lo_over:
+            self.lo_over = x
+        if x > self.hi_over:
+            self.hi_over = x
+
     def record(self, raw: int, fmt: QFormat) -> None:
-        """Log a value computed outside the compiled sites (e.g. a state variable): count, min, max."""
+        """Log a value computed outside the compiled sites (e.g. a state variable): min, max."""
         self._bind(fmt)
-        self.count += 1
-        if raw < self.min_raw:
-            self.min_raw = raw
-        if raw > self.max_raw:
-            self.max_raw = raw
+        if fmt.min_raw <= raw <= fmt.max_raw:
+            self._seen(raw)
+        else:
+            self._seen_over(raw)
 
     def __repr__(self) -> str:
         f = self.fmt.name if self.fmt else "unbound"
-        return (f"Probe({self.name!r}, {f}, count={self.count}, min_raw={self.min_raw}, "
-                f"max_raw={self.max_raw}, wraps={self.wraps}, saturations={self.saturations})")
+        return (f"Probe({self.name!r}, {f}, min_raw={self.min_raw}, max_raw={self.max_raw}, "
+                f"wraps={self.wraps}, saturations={self.saturations})")
 
 
 @dataclass(frozen=True)
@@ -559,7 +635,6 @@ class RangeRow:
 
     name: str
     fmt: QFormat
-    count: int
     min_value: float
     max_value: float
     wraps: int
@@ -583,7 +658,7 @@ def range_rows(probes: Iterable[Probe], margin_bits: int = 2) -> list[RangeRow]:
         raise FixedPointError(f"margin_bits must be an int >= 0, not {margin_bits!r}")
     rows = []
     for p in probes:
-        if p.fmt is None or p.count == 0:
+        if p.fmt is None or not p.seen:
             continue
         fmt = p.fmt
         lo, hi = int(p.min_raw), int(p.max_raw)
@@ -596,7 +671,7 @@ def range_rows(probes: Iterable[Probe], margin_bits: int = 2) -> list[RangeRow]:
             proposed: QFormat | None = QFormat(signed, prop_int, fmt.word_bits - prop_int)
         except FixedPointError:
             proposed = None
-        rows.append(RangeRow(p.name, fmt, p.count, fmt.to_float(lo), fmt.to_float(hi), p.wraps,
+        rows.append(RangeRow(p.name, fmt, fmt.to_float(lo), fmt.to_float(hi), p.wraps,
                              p.saturations, need, proposed))
     return rows
 
@@ -609,13 +684,13 @@ def range_report(probes: Iterable[Probe], margin_bits: int = 2, file: IO[str] | 
     text; also writes it to ``file`` when given.
     """
     rows = range_rows(probes, margin_bits)
-    head = (f"{'site':<24} {'format':>9} {'count':>9} {'min':>13} {'max':>13} {'wraps':>7} "
+    head = (f"{'site':<24} {'format':>9} {'min':>13} {'max':>13} {'wraps':>7} "
             f"{'sats':>7} {'int_bits':>8} {'proposed':>9}")
     lines = [head, "-" * len(head)]
     for r in rows:
         flag = "" if r.needed_int_bits <= r.fmt.int_bits else "  OVERFLOWS"
         lines.append(
-            f"{r.name:<24} {r.fmt.name:>9} {r.count:>9} {r.min_value:>13.6g} {r.max_value:>13.6g} "
+            f"{r.name:<24} {r.fmt.name:>9} {r.min_value:>13.6g} {r.max_value:>13.6g} "
             f"{r.wraps:>7} {r.saturations:>7} {r.needed_int_bits:>8} "
             f"{r.proposed.name if r.proposed else '-':>9}{flag}")
     lines.append(f"(int_bits: needed for the range seen, sign included; proposed: +{margin_bits} "

@@ -327,7 +327,8 @@ def test_probe_counts_saturations_and_logs_pre_overflow_extremes():
     site = fx.mul_op(Q15, Q15, Q15, FLOOR, SATURATE, probe=p)
     outs = [site(a, b) for a, b in [(-32768, -32768), (16384, 16384), (-32768, 16384)]]
     assert outs == [32767, 8192, -16384]
-    assert (p.count, p.saturations, p.wraps) == (3, 1, 0)
+    assert (p.saturations, p.wraps) == (1, 0)
+    assert Probe("never").min_raw == math.inf and not Probe("never").seen
     assert (p.min_raw, p.max_raw) == (-16384, 32768)  # +1.0 was seen, then clamped
 
 
@@ -337,7 +338,7 @@ def test_probe_counts_wraps_in_generic_and_compiled_paths_alike():
     for a, b in [(30000, 30000), (-30000, -30000), (1, 2)]:
         assert fx.add(a, Q15, b, Q15, Q15, probe=pg) == site(a, b)
     for p in (pg, pc):
-        assert (p.count, p.wraps, p.saturations, p.min_raw, p.max_raw) == (3, 2, 0, -60000, 60000)
+        assert (p.wraps, p.saturations, p.min_raw, p.max_raw) == (2, 0, -60000, 60000)
 
 
 def test_instrumented_site_gives_the_same_results_as_the_plain_one():
@@ -347,6 +348,25 @@ def test_instrumented_site_gives_the_same_results_as_the_plain_one():
                      counter=CycleCounter(C28X_150MHZ))
     for a, b in zip(randoms(Q31, 500, rng), randoms(IQ24, 500, rng)):
         assert plain(a, b) == inst(a, b)
+
+
+@pytest.mark.parametrize("o", OVERFLOWS, ids=[o.value for o in OVERFLOWS])
+def test_probed_site_logs_exact_extremes_and_every_overflow_in_any_order(o):
+    # the compiled probe only range-checks new extremes: check it against a brute-force log
+    rng = random.Random(SEED + 8)
+    out = SQ(1, 7)
+    for trial in range(60):
+        p = Probe("s")
+        site = fx.add_op(Q15, Q15, out, FLOOR, o, probe=p)
+        ideal = []
+        lo, hi = rng.choice([(-32768, 32767), (-3000, 3000), (20000, 32767), (-32768, -20000)])
+        for _ in range(rng.randint(1, 40)):
+            a, b = rng.randint(lo, hi), rng.randint(lo, hi)
+            ideal.append((a + b) >> 8)
+            assert site(a, b) == fx.add(a, Q15, b, Q15, out, FLOOR, o)
+        n_over = sum(not out.min_raw <= x <= out.max_raw for x in ideal)
+        assert (p.min_raw, p.max_raw) == (min(ideal), max(ideal)), trial
+        assert (p.wraps if o is WRAP else p.saturations) == n_over, trial
 
 
 def test_probe_refuses_a_second_format():
@@ -366,7 +386,7 @@ def test_range_report_proposes_needed_int_bits_plus_margin_in_the_same_word():
     assert len(rows) == 1
     row = rows[0]
     assert (row.needed_int_bits, row.proposed) == (3, SQ(5, 27))
-    assert row.min_value == pytest.approx(-3.2, abs=2 ** -24) and row.count == 3
+    assert row.min_value == pytest.approx(-3.2, abs=2 ** -24)
     buf = io.StringIO()
     text = inst.range_report(margin_bits=1, file=buf)
     assert buf.getvalue() == text + "\n"
