@@ -162,6 +162,29 @@ def test_shift_matches_apytypes_reinterpretation(f, n, r, o):
         assert fx.shift(a, n, f, r, o) == want == site(a), a
 
 
+@pytest.mark.parametrize(("r", "o"), MODES, ids=MODE_IDS)
+def test_mac_matches_apytypes_exact_sum_of_products_then_one_cast(r, o):
+    rng = random.Random(SEED + 9)
+    prods = [(IQ24, IQ24), (IQ24, Q15), (Q31, Q31)]
+    adds = [IQ24, Q15]
+    site = fx.mac_op(prods, Q15, r, o, addends=adds)
+    fmts = [f for pair in prods for f in pair] + adds
+    cases = [[rng.choice(edges(f)) for f in fmts] for _ in range(200)]
+    cases += [[rng.randint(f.min_raw, f.max_raw) for f in fmts] for _ in range(200)]
+    for vals in cases:
+        x = [to_apy(v, f) for v, f in zip(vals, fmts)]
+        acc = x[0] * x[1] + x[2] * x[3] + x[4] * x[5] + x[6] + x[7]
+        assert site(*vals) == apy_cast(acc, Q15, r, o), vals
+
+
+def test_mac_op_charges_each_product_and_sum_and_rejects_no_terms():
+    c = CycleCounter(C28X_150MHZ)
+    fx.mac_op([(IQ24, IQ24)] * 3, Q15, overflow=SATURATE, addends=[IQ24], counter=c)(1, 2, 3, 4, 5, 6, 7)
+    assert c.cycles == 3 * 5 + 3 * 1 + 1 + 7  # 3 _IQmpy, 3 adds, the shift, _IQsat
+    with pytest.raises(FixedPointError, match=r"^mac_op needs at least one product or addend, not none$"):
+        fx.mac_op([], Q15)
+
+
 def test_apytypes_051_loses_the_rounding_carry_of_a_64_bit_word():
     # 2 - 2**-61 in SQ2.62 rounds (half up) to 2.0, which saturates to SQ1.31's max; apytypes'
     # direct cast wraps the carry and returns the minimum instead. Our result is the exact one.
