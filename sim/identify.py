@@ -250,14 +250,14 @@ def identify_step(t_s, u_v, counts, counts_per_rad: float, *, max_noise_ratio: f
     span = float(tp[-1])
     tau_ls, at_bound = _fit_tau(tp, thp, 0.2 * float(np.median(dt)), 2.0 * span)
     coef, _ = _linear_fit(tp, thp, tau_ls)
-    gain_ls = -coef[2] / (tau_ls * step_v)
+    gain_ls = float(-coef[2] / (tau_ls * step_v))
     if gain_ls <= 0.0:
         _fail(f"the joint moved against the step (gain {gain_ls:.3g} rad/(s·V)): check the signs of command and encoder")
     if at_bound or span < min_settled_taus * tau_ls:
         _fail(f"record too short: {span:g} s after the step is less than {min_settled_taus:g} tau = {min_settled_taus * tau_ls:.3g} s")
     model_ls = _position_model(tp, tau_ls, *coef)
     q_ls = _quality(tp, thp, model_ls)
-    noise_ratio = q_ls[2] / abs(gain_ls * step_v * tau_ls)
+    noise_ratio = float(q_ls[2] / abs(gain_ls * step_v * tau_ls))
     if noise_ratio > max_noise_ratio:
         _fail(f"too noisy: position residual {q_ls[2]:.3g} rad is {100 * noise_ratio:.0f} % of the step's lag "
               f"{abs(gain_ls * step_v * tau_ls):.3g} rad (max {100 * max_noise_ratio:.0f} %)")
