@@ -328,6 +328,15 @@ class DeltaPlant:
         offsets = tuple(encoder_offset_counts)
         if len(offsets) != 3 or not all(isinstance(o, int) and not isinstance(o, bool) for o in offsets):
             raise ValueError(f"encoder_offset_counts must be three ints, not {encoder_offset_counts!r}")
+        # RK4 is stable for h·λ < 2.78; the stiffest mode is the Coulomb layer (slope τ_c/ω_s)
+        # plus damping acting on the smallest inertia I_b (M(θ) >= I_b·𝟙).
+        d = params.drive
+        stiffness = (d.coulomb_nm / d.coulomb_smoothing_rad_s + d.damping_nm_s_rad) \
+            * params.plant_step_s / joint_inertia_kg_m2(params)
+        if stiffness > 2.5:
+            raise ValueError(f"timing.plant_rate_hz = {params.timing.plant_rate_hz} is too low for "
+                             f"drive.coulomb_smoothing_rad_s = {d.coulomb_smoothing_rad_s:g} "
+                             f"(h·λ = {stiffness:.2f} > 2.5, RK4 would be unstable)")
         self.params = params
         self.integrator = integrator
         self._state = _three_floats("theta0_rad", theta0_rad) + _three_floats("omega0_rad_s", omega0_rad_s)
