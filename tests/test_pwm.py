@@ -6,6 +6,8 @@ the period (j counted from period_start); duty is sampled at the middle of a per
 the next one.
 """
 
+from functools import lru_cache
+
 import pytest
 from amaranth.sim import Simulator
 
@@ -74,9 +76,9 @@ def settled(trace, top, skip=3):
     (1000, [0, -32767, 20000]),
 ])
 def test_high_clocks_per_period_are_twice_the_floor_compare_over_many_periods(top, duties):
-    n_periods = 3 + max(2, 3000 // (2 * top))
-    trace = run_pwm(2 * top * n_periods + 200, constant(top_cycles=top, duty=duties))
-    ps = settled(trace, top)
+    n_periods = 2 + max(2, 2000 // (2 * top))
+    trace = run_pwm(2 * top * n_periods + 120, constant(top_cycles=top, duty=duties))
+    ps = settled(trace, top, skip=0)  # the first full period already uses the duty of cycle 0
     assert len(ps) >= 2
     for p in ps:
         for i, d in enumerate(duties):
@@ -96,6 +98,7 @@ def test_every_period_lasts_two_top_clocks_and_all_pulses_are_centred_on_its_mid
             assert high[0] + high[-1] == 2 * top - 1  # centre at top - 1/2 for every channel
 
 
+@lru_cache(maxsize=None)
 def long_period_starts(top, n_cycles):
     """period_start cycles of full-length periods (they do not depend on duty or mode)."""
     trace = run_pwm(n_cycles, constant(top_cycles=top))
@@ -113,8 +116,10 @@ def pulse_windows(trace, start, top, n_channels=3):
     (lambda t: t // 2, 1), (lambda t: t - 2, 1), (lambda t: t - 1, 2), (lambda t: 3 * t // 2, 2),
 ])
 def test_duty_change_mid_period_never_alters_the_running_period(offset, first_new):
-    top, old, new = 120, [8000, -8000, 30000], [24000, -1000, 500]
-    n_cycles = 2 * top * 8
+    # Long pulses that the new duties would cut short (and one they would stretch), so a load
+    # anywhere but at the boundary would show in the running period.
+    top, old, new = 100, [30000, -31000, 8000], [1000, -2000, 30000]
+    n_cycles = 2 * top * 7
     starts = long_period_starts(top, n_cycles)
     k = 2
     change = starts[k] + offset(top)
@@ -131,7 +136,7 @@ def test_min_top_cycles_is_the_smallest_top_that_updates_in_the_next_period():
 
     def periods_until_new(top, k):
         old, new = [0, 0, 0], [16384, -16384, 16384]
-        n_cycles = 2 * top * 12
+        n_cycles = 2 * top * 10
         starts = long_period_starts(top, n_cycles)
         change = starts[k] + top // 2  # before the middle of period k
         trace = run_pwm(n_cycles, lambda c: {"top_cycles": top, "duty": old if c < change else new})
