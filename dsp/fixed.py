@@ -13,14 +13,14 @@ cast of the exact result (products and sums are exact Python ints, never floats)
 rounding and overflow mode. The default everywhere is the C28x native behaviour (``_IQmpy``):
 :data:`FLOOR` (arithmetic shift right) then :data:`WRAP` (keep the low word bits).
 
-Two ways to compute:
+Two ways to compute (speeds in docs/fixed-point.md, measured by bench/bench_fixed.py):
     * generic functions :func:`mul`, :func:`add`, :func:`sub`, :func:`shift`, :func:`cast`
-      (formats passed at each call, about 0.3-0.5 µs per call);
+      (formats and modes passed at each call; about 4x slower than inline int code);
     * compiled operation sites :func:`mul_op`, :func:`add_op`, :func:`sub_op`, :func:`cast_op`,
-      :func:`shift_op`, :func:`mac_op` (exact sum of products, one cast): the formats, modes, an optional :class:`Probe` and an optional
-      :class:`~deltaservo.dsp.target.CycleCounter` are fixed once, and a specialised function
-      ``f(a, b) -> int`` (or ``f(a)``) is generated for that site; the uninstrumented one is a
-      single expression.
+      :func:`shift_op`, :func:`mac_op` (exact sum of products, one cast): formats, modes, an
+      optional :class:`Probe` and an optional :class:`~deltaservo.dsp.target.CycleCounter` are
+      fixed once and a specialised ``f(a, b) -> int`` (or ``f(a)``) is generated for the site;
+      the uninstrumented one is a single expression. Its source is in ``f.source``.
 """
 
 from __future__ import annotations
