@@ -54,7 +54,7 @@ class QuadratureDecoder(wiring.Component):
         x4 count; A leading B counts up; wraps modulo 2**position_width.
     illegal_count : unsigned(error_count_width), reset 0
         Clocks in which both filtered phases changed together (not counted as motion; the decoder
-        resynchronises to the new state). Saturates at all ones.
+        resynchronises to the new state). Counted on the same clock edge as ``position`` would be. Saturates at all ones.
     glitch_count : unsigned(error_count_width), reset 0
         Rejected changes, summed over A, B and index (up to 3 per clock). Saturates at all ones.
     illegal_flag, glitch_flag : 1 bit, sticky, reset 0
@@ -80,7 +80,7 @@ class QuadratureDecoder(wiring.Component):
     Timing
     ------
     Latency: a pin change sampled by rising clock edge 1 is in ``position`` (and in every output
-    above) after edge ``2 + max(filter_cycles, 1)``: 2 synchroniser stages, then the filter.
+    above) after edge ``3 + max(filter_cycles, 1)``: 2 synchroniser stages, the filter, 1 decode stage.
     After reset the filtered levels load the pin levels for ``SETTLE_CYCLES`` clocks without
     counting, so an encoder resting at any state does not produce a count or an illegal transition.
 
@@ -95,9 +95,13 @@ class QuadratureDecoder(wiring.Component):
     """
 
     def __init__(self, position_width=32, *, timer_width=32, error_count_width=16):
-        _check_width("position_width", position_width, 2)
-        _check_width("timer_width", timer_width, 2)
-        _check_width("error_count_width", error_count_width, 2)
+        try:
+            _check_width("position_width", position_width, 2)
+            _check_width("timer_width", timer_width, 2)
+            _check_width("error_count_width", error_count_width, 2)
+        except ValueError:
+            self._MustUse__silence = True  # a rejected instance is not an unused design
+            raise
         self._position_width = position_width
         self._timer_width = timer_width
         self._error_count_width = error_count_width
@@ -165,39 +169,48 @@ class QuadratureDecoder(wiring.Component):
             with m.Elif(accept[k]):
                 m.d.sync += level[k].eq(~level[k])
 
-        acc_a, acc_b, acc_index = accept[0], accept[1], accept[2]
-        step = Signal()
+        # Decode the filter's flips and register the results: the filter comparator and the wide
+        # carry chains below then sit in separate clock cycles, and the position adder takes its
+        # operand straight from flip-flops (iCE40 UP5K Fmax).
+        acc_a, acc_b = accept[0], accept[1]
+        step = Signal()         # one counted edge, registered
+        down = Signal()         # ... and it counts down
         illegal = Signal()
-        up = Signal()
-        m.d.comb += [
+        index_rise = Signal()
+        m.d.sync += [
             step.eq(acc_a ^ acc_b),
-            illegal.eq(acc_a & acc_b),
             # A changing to differ from B, or B changing to equal A, is a step up (A leads B).
-            up.eq(acc_a ^ level[0] ^ level[1]),
+            down.eq((acc_a ^ acc_b) & ~(acc_a ^ level[0] ^ level[1])),
+            illegal.eq(acc_a & acc_b),
+            index_rise.eq(accept[2] & ~level[2]),
         ]
 
         position_next = Signal(signed(self._position_width))
-        m.d.comb += position_next.eq(Mux(step, self.position + Mux(up, 1, -1), self.position))
+        m.d.comb += position_next.eq(self.position + Cat(step, down.replicate(self._position_width - 1)))
         m.d.sync += self.position.eq(position_next)
         with m.If(step):
-            m.d.sync += self.direction.eq(up)
+            m.d.sync += self.direction.eq(~down)
 
         # Edge timer: one saturating incrementer feeds both the age and the period capture. The age
         # resets to 0 like the step does (one flip-flop reset input, no per-bit multiplexer); the
         # first edge only marks the timer as started, so the period never holds time since reset.
         timer_started = Signal()
-        age_saturated = self.edge_age_cycles.all()
+        # `age_full` is registered one clock ahead (age == all ones - 1 and counting), so that no
+        # wide AND sits in front of the carry chain.
+        age_full = Signal()
         age_plus_one = Signal(self._timer_width)
-        m.d.comb += age_plus_one.eq(self.edge_age_cycles + ~age_saturated)
+        m.d.comb += age_plus_one.eq(self.edge_age_cycles + ~age_full)
         with m.If(step):
-            m.d.sync += [timer_started.eq(1), self.edge_age_cycles.eq(0)]
+            m.d.sync += [timer_started.eq(1), self.edge_age_cycles.eq(0), age_full.eq(0)]
             with m.If(timer_started):
                 m.d.sync += self.edge_period_cycles.eq(age_plus_one)
         with m.Else():
-            m.d.sync += self.edge_age_cycles.eq(age_plus_one)
+            m.d.sync += [
+                self.edge_age_cycles.eq(age_plus_one),
+                age_full.eq(age_full | (self.edge_age_cycles == (1 << self._timer_width) - 2)),
+            ]
 
         # Index latch on the accepted rising index edge.
-        index_rise = acc_index & ~level[2]
         with m.If(self.index_arm):
             m.d.sync += [self.index_armed.eq(1), self.index_latched.eq(0)]
         with m.Elif(self.index_armed & index_rise):
@@ -208,8 +221,10 @@ class QuadratureDecoder(wiring.Component):
             ]
 
         # Saturating error counters; clear first, then add this clock's events.
+        # Glitches are counted one clock after their rejection (the same clock as the decoded
+        # steps), again to keep the filter logic and a carry chain in separate clock cycles.
         glitch_events = Signal(2)
-        m.d.comb += glitch_events.eq(glitch[0] + glitch[1] + glitch[2])
+        m.d.sync += glitch_events.eq(glitch[0] + glitch[1] + glitch[2])
         with m.If(self.clear):
             m.d.sync += self.illegal_count.eq(illegal)
         with m.Elif(illegal & ~self.illegal_count.all()):

@@ -4,6 +4,7 @@ import math
 import random
 
 import pytest
+from amaranth.hdl import Fragment
 from amaranth.sim import Simulator
 
 from deltaservo.hdl.quadrature import SETTLE_CYCLES, QuadratureDecoder
@@ -44,6 +45,7 @@ class ReferenceDecoder:
         self.edges = 0
         self.period = 0
         self.up = 0
+        self.events = (0, 0, False)   # (phase delta, glitches, index rise) awaiting the decoder
 
     def step(self, a, b, index, filter_cycles, index_arm=0, clear=0):
         self.clocks += 1
@@ -63,7 +65,10 @@ class ReferenceDecoder:
                 else:
                     glitches += self.run_length[k] > 0
                     self.run_length[k] = 0
-        delta = (PHASE[tuple(self.accepted[:2])] - PHASE[tuple(old[:2])]) % 4
+        new_events = ((PHASE[tuple(self.accepted[:2])] - PHASE[tuple(old[:2])]) % 4, glitches,
+                      old[2] == 0 and self.accepted[2] == 1)
+        # the hardware registers the filter's events and acts on them one clock later
+        (delta, glitches, index_rise), self.events = self.events, new_events
         if delta in (1, 3):
             self.up = int(delta == 1)
             self.count += 1 if delta == 1 else -1
@@ -79,7 +84,6 @@ class ReferenceDecoder:
         self.glitches = min(self.glitches + glitches, (1 << self.cw) - 1)
         self.illegal_flag |= illegal
         self.glitch_flag |= glitches > 0
-        index_rise = old[2] == 0 and self.accepted[2] == 1
         if index_arm:
             self.armed, self.latched = 1, 0
         elif self.armed and index_rise:
@@ -177,6 +181,7 @@ def test_default_ports_have_the_contract_widths():
     for name, width in widths.items():
         shape = getattr(dut, name).shape()
         assert (shape.width, shape.signed) == (width, name in signed_32), name
+    Fragment.get(dut, None)   # and it elaborates
 
 
 @pytest.mark.parametrize("kwargs, message", [
@@ -194,14 +199,14 @@ def test_bad_widths_raise_value_error_naming_the_value(kwargs, message):
 # --- latency and rate -----------------------------------------------------------------------------
 
 @pytest.mark.parametrize("filter_cycles", [0, 1, 2, 5])
-def test_pin_to_position_latency_is_two_plus_filter_clocks(filter_cycles):
+def test_pin_to_position_latency_is_three_plus_filter_clocks(filter_cycles):
     stimulus = hold(SETTLE_CYCLES + 2, filter_cycles=filter_cycles)
     stimulus += hold(20, a=1, filter_cycles=filter_cycles)
     got = check_against_reference(stimulus)
     first_edge = SETTLE_CYCLES + 2          # index of the first clock that samples a = 1
     changed = next(i for i, r in enumerate(got) if r["position"] != 0)
     # records[i] is read after edge i + 1; the sampling edge is edge first_edge + 1
-    assert changed - first_edge + 1 == 2 + max(filter_cycles, 1)
+    assert changed - first_edge + 1 == 3 + max(filter_cycles, 1)
     assert got[changed]["position"] == 1
 
 
@@ -283,10 +288,14 @@ def test_clear_zeroes_counters_and_flags_but_keeps_an_event_in_the_same_clock():
     cleared = check_against_reference(stimulus + hold(3, clear=1))[-1]
     assert (cleared["glitch_count"], cleared["illegal_count"], cleared["glitch_flag"],
             cleared["illegal_flag"]) == (0, 0, 0, 0)
-    # clear on the very clock an illegal transition is registered (pins sampled 2 clocks earlier)
-    racing = stimulus + hold(2, a=1, b=1) + hold(1, a=1, b=1, clear=1) + hold(3, a=1, b=1)
-    got = check_against_reference(racing)[-1]
-    assert (got["illegal_count"], got["illegal_flag"], got["glitch_count"]) == (1, 1, 0)
+    # clear on the very clock edge that registers an illegal transition
+    racing = stimulus + hold(8, a=1, b=1)
+    counts = [r["illegal_count"] for r in check_against_reference(racing)]
+    edge = counts.index(3)
+    racing[edge]["clear"] = 1
+    got = check_against_reference(racing)
+    assert got[edge - 1]["illegal_count"] == 2
+    assert (got[edge]["illegal_count"], got[edge]["illegal_flag"], got[edge]["glitch_count"]) == (1, 1, 0)
 
 
 def test_error_counters_saturate_at_all_ones():
