@@ -180,6 +180,8 @@ class QFormat:
         C's ``_IQ(x)`` macro is ``(long)(x * 2**q)``: pass ``TOWARD_ZERO`` to mimic it.
         Raises :class:`FixedPointError` for NaN or infinity.
         """
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            raise FixedPointError(f"cannot quantize {x!r} to {self.name}: not a real number")
         if isinstance(x, float) and not math.isfinite(x):
             raise FixedPointError(f"cannot quantize {x!r} to {self.name}")
         num, den = x.as_integer_ratio()  # den is a power of two for floats and ints

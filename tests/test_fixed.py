@@ -287,6 +287,8 @@ def test_quantize_rejects_nan_and_infinity():
         Q15.quantize(math.nan)
     with pytest.raises(FixedPointError, match=r"^cannot quantize inf to SQ1\.15$"):
         Q15.quantize(math.inf)
+    with pytest.raises(FixedPointError, match=r"^cannot quantize '0\.5' to SQ1\.15: not a real number$"):
+        Q15.quantize("0.5")
 
 
 def test_unknown_mode_is_rejected_naming_it():
