@@ -1,0 +1,27 @@
+"""``deltaservo experiment step|trajectory``: one of the paper's experiments, several controllers."""
+
+HELP = "run one of the paper's experiments (step or trajectory) and write metrics, CSV, JSON and plots"
+
+
+def add_arguments(parser):
+    parser.add_argument("name", choices=["step", "trajectory"], help="experiment 1 (step) or 2 (trajectory)")
+    parser.add_argument("--controller", default="mdds,pid-paper,pid-tuned",
+                        help="comma-separated controllers (default: %(default)s); see docs/control.md")
+    parser.add_argument("--backend", default="float", help="float (reference) or model (bit-true DSP + FPGA)")
+    parser.add_argument("--config", metavar="FILE", help="robot parameters (TOML, see docs/robot.md)")
+    parser.add_argument("--out", default="out", metavar="DIR", help="output folder (default: %(default)s)")
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+
+
+def run(args) -> int:
+    from deltaservo.sim import report
+    from deltaservo.sim.params import RobotParams, load_params
+    from deltaservo.sim.runner import run_experiment
+
+    params = load_params(args.config) if args.config else RobotParams()
+    controllers = [c.strip() for c in args.controller.split(",") if c.strip()]
+    _, summaries = run_experiment(args.name, controllers, params, backend=args.backend,
+                                  out_dir=args.out, plots=not args.no_plots)
+    print(report.format_table(summaries))
+    print(f"wrote {args.out}/{args.name}/")
+    return 0

@@ -1,0 +1,93 @@
+"""The controllers the experiments compare, built for a robot from its first-order joint model.
+
+Each entry builds one :class:`JointLaw` per joint: a pure step function of :mod:`deltaservo.dsp`
+with its parameters. The design model (a, b) is the linearised joint at the experiment's start
+pose (:func:`deltaservo.sim.dynamics.joint_first_order_model`), i.e. what the identification of
+the paper's section 3.1 recovers (``tests/test_identify.py`` shows it does).
+
+| name          | law                                                                          |
+|---------------|------------------------------------------------------------------------------|
+| mdds          | MDDS eqs (30)-(36), c1 = 20, b̄ = -1.5·b, saturation-aware u_es (anti-windup) |
+| mdds-literal  | the same, literal u_es update (no anti-windup)                               |
+| tdc           | time-delay control with MDDS's equivalent gains (K_P = c1/h, K_D = c1 + 1/h) |
+| pid-paper     | the paper's PID gains (Table 1 for the step, Table 2 for the trajectory)     |
+| pid-tuned     | pole-placement PID on b/(s(s+a)) with feed-forward and anti-windup           |
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from deltaservo.dsp import mdds, pid, tdc
+from deltaservo.dsp.control import Reference
+from deltaservo.sim.dynamics import joint_first_order_model
+from deltaservo.sim.experiments import Experiment
+from deltaservo.sim.params import RobotParams
+
+__all__ = ["CONTROLLERS", "JointLaw", "Reference", "build", "MDDS_C1_1_S"]
+
+#: The paper's manifold slope (Table 2: c1 = c2 = c3 = 20).
+MDDS_C1_1_S = 20.0
+#: |b̄| / b: 2 rather than the 1.5 minimum, because b rises about 19 % with the arms at -1 rad and
+#: the one-step law needs |b̄| >= 1.4·b_true with backward-difference velocity (docs/control.md).
+B_BAR_MARGIN = 2.0
+
+
+@dataclass(frozen=True)
+class JointLaw:
+    """A control law for one joint: ``state, u_v = step(params, state, theta_meas_rad, ref)``."""
+
+    name: str
+    step: Callable
+    initial_state: Callable
+    params: Any
+
+
+def _design_model(exp: Experiment, params: RobotParams, theta0_rad):
+    return joint_first_order_model(params, theta0_rad)
+
+
+def _mdds_params(a, b, params: RobotParams, anti_windup: bool) -> mdds.MddsParams:
+    return mdds.MddsParams(
+        c1_1_s=MDDS_C1_1_S, b_bar=mdds.choose_b_bar(b, B_BAR_MARGIN), a_1_s=a, h_s=params.control_period_s,
+        u_limit_v=params.drive.command_limit_v, anti_windup=anti_windup,
+    )
+
+
+def _mdds(anti_windup):
+    def make(exp, params, a, b):
+        return JointLaw("mdds", mdds.step, mdds.initial_state, _mdds_params(a, b, params, anti_windup))
+    return make
+
+
+def _tdc(exp, params, a, b):
+    return JointLaw("tdc", tdc.step, tdc.initial_state, tdc.from_mdds(_mdds_params(a, b, params, True)))
+
+
+def _pid_paper(exp, params, a, b):
+    table = 1 if exp.kind == "step" else 2
+    p = pid.paper_params(table, h_s=params.control_period_s, u_limit_v=params.drive.command_limit_v)
+    return JointLaw("pid-paper", pid.step, pid.initial_state, p)
+
+
+def _pid_tuned(exp, params, a, b):
+    p = pid.tuned_params(a, b, h_s=params.control_period_s, u_limit_v=params.drive.command_limit_v)
+    return JointLaw("pid-tuned", pid.step, pid.initial_state, p)
+
+
+CONTROLLERS: dict[str, Callable] = {
+    "mdds": _mdds(True),
+    "mdds-literal": _mdds(False),
+    "tdc": _tdc,
+    "pid-paper": _pid_paper,
+    "pid-tuned": _pid_tuned,
+}
+
+
+def build(name: str, exp: Experiment, params: RobotParams, theta0_rad=(0.0, 0.0, 0.0)) -> list[JointLaw]:
+    """One law per joint for controller ``name``, designed on the model at ``theta0_rad``."""
+    if name not in CONTROLLERS:
+        raise ValueError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}")
+    a, b = _design_model(exp, params, theta0_rad)
+    return [CONTROLLERS[name](exp, params, float(a[j]), float(b[j])) for j in range(3)]

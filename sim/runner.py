@@ -1,0 +1,76 @@
+"""Run an experiment with several controllers on one backend and write its outputs to a folder."""
+
+from __future__ import annotations
+
+import pathlib
+
+from deltaservo.sim import report
+from deltaservo.sim.experiments import EXPERIMENTS, Run
+from deltaservo.sim.params import RobotParams
+
+__all__ = ["BACKENDS", "DEFAULT_CONTROLLERS", "run_experiment", "validate_controllers"]
+
+DEFAULT_CONTROLLERS = ("mdds", "pid-paper", "pid-tuned")
+BACKENDS = ("float", "model")
+
+
+def validate_controllers(names: list[str]) -> list[str]:
+    from deltaservo.sim.controllers import CONTROLLERS
+
+    for n in names:
+        if n not in CONTROLLERS:
+            raise ValueError(f"unknown controller {n!r}; choose from {', '.join(CONTROLLERS)}")
+    return names
+
+
+def _runner(backend: str):
+    if backend == "float":
+        from deltaservo.sim.loop import run_float
+
+        return run_float
+    if backend == "model":
+        from deltaservo.sim.model_loop import run_model
+
+        return run_model
+    raise ValueError(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}")
+
+
+def run_experiment(
+    name: str,
+    controllers: list[str],
+    params: RobotParams,
+    backend: str = "float",
+    out_dir: pathlib.Path | None = None,
+    plots: bool = True,
+    progress: bool = True,
+) -> tuple[list[Run], list[dict]]:
+    """Run experiment ``name`` once per controller; write CSV, JSON and PNGs under ``out_dir/name``.
+
+    Everything is validated before anything runs or is written.
+    """
+    if name not in EXPERIMENTS:
+        raise ValueError(f"unknown experiment {name!r}; choose from {', '.join(EXPERIMENTS)}")
+    validate_controllers(controllers)
+    run = _runner(backend)
+    exp = EXPERIMENTS[name]
+    runs, summaries = [], []
+    from tqdm import tqdm
+
+    for ctrl in controllers:
+        n = int(round(exp.duration_s * params.timing.control_rate_hz))
+        with tqdm(total=n, desc=f"{name}/{ctrl}/{backend}", unit="sample", disable=not progress,
+                  leave=False) as bar:
+            r = run(exp, ctrl, params, progress=bar.update)
+        runs.append(r)
+        summaries.append(report.summarize(r, params))
+    if out_dir is not None:
+        folder = pathlib.Path(out_dir) / name
+        for r in runs:
+            report.write_csv(r, folder / f"{r.controller}_{backend}.csv")
+        report.write_json({"experiment": name, "backend": backend, "runs": summaries},
+                          folder / f"summary_{backend}.json")
+        if plots:
+            from deltaservo.sim.plots import plot_runs
+
+            plot_runs(runs, folder / backend)
+    return runs, summaries
