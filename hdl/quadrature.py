@@ -54,9 +54,11 @@ class QuadratureDecoder(wiring.Component):
         x4 count; A leading B counts up; wraps modulo 2**position_width.
     illegal_count : unsigned(error_count_width), reset 0
         Clocks in which both filtered phases changed together (not counted as motion; the decoder
-        resynchronises to the new state). Counted on the same clock edge as ``position`` would be. Saturates at all ones.
+        resynchronises to the new state); counted on the edge ``position``
+        would have changed. Saturates at all ones.
     glitch_count : unsigned(error_count_width), reset 0
-        Rejected changes, summed over A, B and index (up to 3 per clock). Saturates at all ones.
+        Rejected changes, summed over A, B and index (up to 3 per clock), counted one clock after
+        the rejection. Saturates at all ones.
     illegal_flag, glitch_flag : 1 bit, sticky, reset 0
         Set together with the first increment of the matching counter, cleared by ``clear``.
     index_armed : 1 bit, reset 0
@@ -80,7 +82,8 @@ class QuadratureDecoder(wiring.Component):
     Timing
     ------
     Latency: a pin change sampled by rising clock edge 1 is in ``position`` (and in every output
-    above) after edge ``3 + max(filter_cycles, 1)``: 2 synchroniser stages, the filter, 1 decode stage.
+    above) after edge ``3 + max(filter_cycles, 1)``: 2 synchroniser stages, the filter, and one
+    decode stage.
     After reset the filtered levels load the pin levels for ``SETTLE_CYCLES`` clocks without
     counting, so an encoder resting at any state does not produce a count or an illegal transition.
 
@@ -92,6 +95,10 @@ class QuadratureDecoder(wiring.Component):
     ``max(1, ceil(filter_cycles / 2))`` clocks. Truly asynchronous pins carry one clock of
     sampling uncertainty: keep edges at least ``n + 1`` clocks apart, ``f_clk / (n + 1)``
     edges/s (25 M edges/s at 50 MHz with the filter off or 1).
+
+    Resources (default widths, yosys ``synth_ice40``): 206 LUT4, 140 carry, 208 flip-flops.
+    nextpnr UP5K estimate 46-48 MHz (limits: the filter comparator, the 32-bit carry chains);
+    a new ``filter_cycles`` is best driven from a register.
     """
 
     def __init__(self, position_width=32, *, timer_width=32, error_count_width=16):
