@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
-
 from deltaservo.sim.params import RobotParams
 from deltaservo.sim.plant import DeltaPlant
 
