@@ -5,6 +5,8 @@ from amaranth.lib import wiring
 from amaranth.lib.cdc import FFSynchronizer
 from amaranth.lib.wiring import In, Out
 
+from deltaservo.hdl.formats import POSITION_BITS
+
 __all__ = ["QuadratureDecoder", "FILTER_WIDTH", "SETTLE_CYCLES"]
 
 #: Width of the ``filter_cycles`` input (filter length 0..255 clocks).
@@ -24,7 +26,7 @@ class QuadratureDecoder(wiring.Component):
 
     Parameters
     ----------
-    position_width : int >= 2, default 32
+    position_width : int >= 2, default ``formats.POSITION_BITS`` (32)
         Width of ``position`` and ``index_position``. The servo core uses the default; smaller widths
         exist so that the wrap-around can be exercised in simulation with the very same logic.
     timer_width : int >= 2, default 32
@@ -101,7 +103,7 @@ class QuadratureDecoder(wiring.Component):
     a new ``filter_cycles`` is best driven from a register.
     """
 
-    def __init__(self, position_width=32, *, timer_width=32, error_count_width=16):
+    def __init__(self, position_width=POSITION_BITS, *, timer_width=32, error_count_width=16):
         try:
             _check_width("position_width", position_width, 2)
             _check_width("timer_width", timer_width, 2)
