@@ -106,9 +106,8 @@ class RegisterBank(wiring.Component):
         m.d.comb += req.eq(bus.cyc & bus.stb & ~ack)
         m.d.sync += ack.eq(req)
         byte_mask = Cat(*[bus.sel[i].replicate(8) for i in range(BUS_DATA_BITS // 8)])
-        wmask = Signal(BUS_DATA_BITS)
         wdata = Signal(BUS_DATA_BITS)
-        m.d.comb += [wmask.eq(byte_mask), wdata.eq(bus.dat_w & byte_mask)]
+        m.d.comb += wdata.eq(bus.dat_w & byte_mask)
 
         err = {"unmapped_read": Signal(), "unmapped_write": Signal(), "ro_write": Signal()}
 
@@ -145,7 +144,11 @@ class RegisterBank(wiring.Component):
                             m.d.comb += err["ro_write"].eq(1)
                         elif reg.access is Access.RW:
                             value = self._port(placed)
-                            m.d.sync += value.eq((value & ~wmask[:reg.width]) | wdata[:reg.width])
+                            # one flip-flop enable per byte lane: no per-bit merge logic
+                            for lane in range(-(-reg.width // 8)):
+                                lo, hi = 8 * lane, min(8 * lane + 8, reg.width)
+                                with m.If(bus.sel[lane]):
+                                    m.d.sync += value[lo:hi].eq(bus.dat_w[lo:hi])
                             stb = getattr(self, port_name(reg.name) + "_wstb")
                             m.d.sync += (stb[placed.axis] if placed.axis is not None else stb).eq(1)
                         elif reg.access is Access.WO:

@@ -56,7 +56,7 @@ class ServoCore(wiring.Component):
 
     Latencies: strobe -> snapshot readable and irq high: 1 clock. Bus read: ack and data 1 clock
     after the request. Commit -> ``active``: see :class:`~deltaservo.hdl.command.CommandPath`.
-    ``applied`` -> DAC ``start``: 1 clock when the DAC is idle.
+    ``applied`` -> DAC ``start``: 2 clocks when the DAC is idle.
     """
 
     def __init__(self, n_axes: int = 3, clk_hz: int = DEFAULT_CLK_HZ, output: str = "both", *,
@@ -217,12 +217,14 @@ class ServoCore(wiring.Component):
             dac = Ad5754Master(n_channels=n_ch)
             m.submodules[f"dac{j}"] = dac
             owed = Signal(name=f"dac{j}_owed")
+            # registered start keeps the DAC's own control logic off the path from busy to start;
+            # an idle DAC stays idle until started, so busy sampled one clock earlier is exact
             start = Signal(name=f"dac{j}_start")
-            m.d.comb += start.eq(owed & ~dac.busy)
+            m.d.sync += start.eq(0)
+            with m.If(owed & ~dac.busy & ~start):
+                m.d.sync += [start.eq(1), owed.eq(0)]
             with m.If(cmd.applied | (saf.safe & ~safe_d)):
                 m.d.sync += owed.eq(1)
-            with m.Elif(start):
-                m.d.sync += owed.eq(0)
             for k in range(n_ch):  # channel k of DAC j is axis 4j + k
                 axis = j * DAC_CHANNELS + k
                 m.d.comb += dac.codes[k].eq(Mux(saf.safe, 0, cmd.active[axis]))

@@ -220,7 +220,7 @@ def test_estop_forces_pwm_low_drive_off_and_dac_to_zero_volts(core):
             await bus.write(ctx, "COMMAND", 16384, a)
         await bus.pulse(ctx, "commit")  # APPLY_DELAY 0: immediate
         await bus.wait_field(ctx, "STATUS", "dac_busy", 0)
-        for _ in range(3000):  # a PWM period is 2 * 1250 clocks
+        for _ in range(5200):  # > two PWM periods (2 * 1250 clocks): one full period at the new duty
             await ctx.tick()
             seen["pwm_seen_high"] = seen.get("pwm_seen_high", 0) | ctx.get(core.pwm_h)
         ctx.set(core.estop_n, 0)
