@@ -219,7 +219,8 @@ class SynthReport:
             f"LUT4              {self.luts}",
             f"flip-flops        {self.ffs}",
             f"logic cells       {self.logic_cells_used} / {self.logic_cells_available}",
-            f"Fmax (nextpnr)    {self.fmax_mhz:.1f} MHz (target {self.target_mhz:.0f} MHz)",
+            f"Fmax (nextpnr)    {self.fmax_mhz:.1f} MHz (target {self.target_mhz:.0f} MHz: "
+            f"{'met' if self.fmax_mhz >= self.target_mhz else 'NOT met'})",
             f"tools             {self.tool_versions}",
         ]
 
@@ -265,11 +266,16 @@ def synth_report(device: str = "ice40-up5k", *, target_mhz: float = 50.0, work_d
         (work / "harness.v").write_text(text)
         script = (f"read_verilog harness.v; {synth_cmd} -top harness -json harness.json; "
                   f"tee -o stat.txt stat")
-        subprocess.run([yosys_exe, "-q", "-p", script], cwd=work, check=True,
-                       capture_output=True, text=True)
+        for attempt in range(2):  # the WASM build of ABC occasionally exits 1 on a good netlist
+            result = subprocess.run([yosys_exe, "-q", "-p", script], cwd=work, capture_output=True, text=True)
+            if result.returncode == 0:
+                break
+        else:
+            last = (result.stderr.strip().splitlines() or ["(no output)"])[-1]
+            raise RuntimeError(f"yosys failed twice: {last}")
         stat = (work / "stat.txt").read_text()
         cmd = [pnr_exe, *pnr_args, "--json", "harness.json", "--report", "report.json",
-               "--freq", str(target_mhz), "--seed", str(seed)]
+               "--freq", str(target_mhz), "--seed", str(seed), "--timing-allow-fail"]
         cmd.append("--pcf-allow-unconstrained" if pnr == "nextpnr-ice40" else "--lpf-allow-unconstrained")
         result = subprocess.run(cmd, cwd=work, capture_output=True, text=True)
         if result.returncode != 0:
