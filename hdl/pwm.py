@@ -1,6 +1,6 @@
 """Center-aligned PWM: one shared triangle counter, compares loaded at the period boundary."""
 
-from amaranth import Module, Mux, Signal, signed
+from amaranth import Cat, Module, Mux, Signal, signed
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -125,26 +125,23 @@ class CenterAlignedPwm(wiring.Component):
         acc = Signal(16)
         next_c = Signal(data.ArrayLayout(16, n))
         next_sign = Signal(n)
+        next_neg = Signal()
 
         # --- per-period compare set ---
         cmp = Signal(data.ArrayLayout(16, n))
         sign = Signal(n)
 
-        with m.If(down):
-            with m.If(at_top):
-                m.d.sync += down.eq(0)
-                with m.If(ready):
-                    m.d.sync += [r.eq(snap_top), top.eq(snap_top), off.eq(snap_off),
-                                 cmp.eq(next_c), sign.eq(next_sign), ready.eq(0)]
-                with m.Else():
-                    m.d.sync += r.eq(top)
-            with m.Else():
-                m.d.sync += r.eq(r + 1)
+        # one adder for both directions: r + 1 or r + 0xFFFF; hold at the turn, reload at the end
+        stepped = (r + Cat(1, Mux(down, 0, 0x7FFF)))[:16]
+        with m.If(boundary):
+            m.d.sync += [down.eq(0), r.eq(Mux(ready, snap_top, top))]
+            with m.If(ready):
+                m.d.sync += [top.eq(snap_top), off.eq(snap_off),
+                             cmp.eq(next_c), sign.eq(next_sign), ready.eq(0)]
+        with m.Elif(turn):
+            m.d.sync += down.eq(1)
         with m.Else():
-            with m.If(at_one):
-                m.d.sync += down.eq(1)
-            with m.Else():
-                m.d.sync += r.eq(r - 1)
+            m.d.sync += r.eq(stepped)
 
         # c = floor(|d|·top / 2**15), LSB-first shift-add. A negative d is fed as ~d = |d| - 1
         # with the accumulator preset to top, so no negation adder is needed.
@@ -158,13 +155,15 @@ class CenterAlignedPwm(wiring.Component):
                 neg = d[w - 1]
                 m.d.sync += [a.eq(d ^ Mux(neg, (1 << w) - 1, 0)),
                              acc.eq(Mux(neg, snap_top, 0)), step.eq(1)]
-                m.d.sync += next_sign.bit_select(ch, 1).eq(neg)
+                m.d.sync += next_neg.eq(neg)
             with m.Else():
                 total = Signal(17)
                 m.d.comb += total.eq(acc + Mux(a[0], snap_top, 0))
                 m.d.sync += [acc.eq(total[1:]), a.eq(a >> 1)]
                 with m.If(step == w):
-                    m.d.sync += next_c.as_value().word_select(ch, 16).eq(total[:16])
+                    # results enter at the top and shift down: channel 0 ends at index 0, no demux
+                    m.d.sync += [next_c.as_value().eq(Cat(next_c.as_value()[16:], total[:16])),
+                                 next_sign.eq(Cat(next_sign[1:], next_neg))]
                     with m.If(ch == n - 1):
                         m.d.sync += [mul_busy.eq(0), ready.eq(1)]
                     with m.Else():
