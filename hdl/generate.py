@@ -33,6 +33,7 @@ __all__ = [
     "OUTPUT_FILES",
     "DEVICES",
     "SynthesisToolMissing",
+    "SynthesisFailed",
     "SynthReport",
     "build_core",
     "render",
@@ -68,6 +69,10 @@ DEVICES = {
 
 class SynthesisToolMissing(OSError):
     """The optional synthesis tools are not installed."""
+
+
+class SynthesisFailed(OSError):
+    """yosys or nextpnr exited with an error (an OSError so the CLI prints one line)."""
 
 
 def build_core(n_axes: int = 3, clk_hz: int = DEFAULT_CLK_HZ, output: str = "both", *,
@@ -272,7 +277,7 @@ def synth_report(device: str = "ice40-up5k", *, target_mhz: float = 50.0, work_d
                 break
         else:
             last = (result.stderr.strip().splitlines() or ["(no output)"])[-1]
-            raise RuntimeError(f"yosys failed twice: {last}")
+            raise SynthesisFailed(f"yosys failed twice: {last}")
         stat = (work / "stat.txt").read_text()
         cmd = [pnr_exe, *pnr_args, "--json", "harness.json", "--report", "report.json",
                "--freq", str(target_mhz), "--seed", str(seed), "--timing-allow-fail"]
@@ -280,7 +285,7 @@ def synth_report(device: str = "ice40-up5k", *, target_mhz: float = 50.0, work_d
         result = subprocess.run(cmd, cwd=work, capture_output=True, text=True)
         if result.returncode != 0:
             last = (result.stderr.strip().splitlines() or ["(no output)"])[-1]
-            raise RuntimeError(f"{pnr} failed: {last}")
+            raise SynthesisFailed(f"{pnr} failed: {last}")
         report = json.loads((work / "report.json").read_text())
         yv = subprocess.run([yosys_exe, "-V"], capture_output=True, text=True).stdout.strip()
     if synth_cmd == "synth_ice40":
