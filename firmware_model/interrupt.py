@@ -1,0 +1,209 @@
+"""The servo firmware as the DSP runs it: configuration after reset and the control interrupt.
+
+Interrupt of strobe ``k`` (origin: the irq pin, ``TimeBase.irq_cycle(k)``; if the previous
+interrupt is still running the new one starts when it returns)::
+
+    isr_entry
+    read SEQ, STATUS                          (faults, safe state)
+    read POSITION_i, ENC_ERRORS_i  i = 0..n-1 (snapshot of strobe k)
+    take the reference sample k               (firmware_model.reference)
+    step the n fixed-point controllers        (their step_cycles(target) each)
+    write COMMAND_i                i = 0..n-1
+    write TRIGGER = irq_ack | commit          (the applied commit also feeds the watchdog:
+                                               hdl/safety.py counts periods without one)
+    isr_exit
+
+Every cost comes from :mod:`deltaservo.dsp.target`; every address from :mod:`deltaservo.hdl.regmap`
+(through :class:`~deltaservo.firmware_model.bus.Bus`).
+
+Missed deadlines are **recorded, never absorbed**: each :class:`IsrResult` lists its
+:class:`DeadlineMiss` events ("overrun": the interrupt still busy at the next strobe; "late_commit":
+the commit pulse at or after the apply point, which the FPGA then applies one period late;
+"seq": the snapshot is not the expected strobe's, a strobe was missed). The model backend reports
+them in ``Run.meta["missed_deadlines"]``. With ``strict=True`` the first one raises
+:class:`DeadlineMissedError` instead.
+
+Controllers are modules (or objects) with the fixed-point API of :mod:`deltaservo.dsp.qmdds` /
+:mod:`deltaservo.dsp.qpid`: ``step(coeffs, state, counts, ref) -> (state, command_raw)``,
+``initial_state(coeffs, counts0)``, ``step_cycles(target) -> int``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from deltaservo.dsp.target import CycleCounter, Target
+from deltaservo.firmware_model.bus import Bus, FirmwareProgram, Transaction
+from deltaservo.firmware_model.timebase import TimeBase
+from deltaservo.hdl.formats import COMMAND_MAX, COMMAND_MIN, POSITION_BITS
+from deltaservo.hdl.regmap import RegisterMap
+
+__all__ = ["FirmwareError", "DeadlineMissedError", "DeadlineMiss", "IsrResult", "AxisController",
+           "ServoFirmware"]
+
+
+class FirmwareError(ValueError):
+    """A bad firmware parameter (one-line message)."""
+
+
+@dataclass(frozen=True)
+class DeadlineMiss:
+    """A missed deadline of the interrupt of strobe ``strobe``: ``kind`` "overrun", "late_commit"
+    or "seq"; ``detail`` one line with the cycles."""
+
+    strobe: int
+    kind: str
+    detail: str
+
+
+class DeadlineMissedError(RuntimeError):
+    """Raised in ``strict`` mode on the first missed deadline."""
+
+    def __init__(self, miss: DeadlineMiss):
+        super().__init__(f"strobe {miss.strobe}: {miss.kind}: {miss.detail}")
+        self.miss = miss
+
+
+@dataclass
+class IsrResult:
+    """One interrupt: ``strobe`` index, ``transactions`` (with DSP- and FPGA-cycle stamps),
+    ``dsp_cycles`` from the irq request to the end of ``isr_exit`` (stalls included),
+    ``start_cycle``/``end_cycle`` FPGA cycles, ``cpu_load`` = dsp_cycles / DSP cycles per strobe
+    period, ``counts`` and ``commands`` per axis, ``seq``/``status`` read, ``misses``."""
+
+    strobe: int
+    transactions: list[Transaction]
+    dsp_cycles: int
+    start_cycle: int
+    end_cycle: int
+    cpu_load: float
+    counts: tuple[int, ...]
+    commands: tuple[int, ...]
+    seq: int
+    status: int
+    enc_errors: tuple[int, ...]
+    misses: list[DeadlineMiss] = field(default_factory=list)
+
+
+@dataclass
+class AxisController:
+    """One axis: the controller ``module`` (fixed-point API), its ``coeffs`` and ``state``."""
+
+    module: Any
+    coeffs: Any
+    state: Any
+
+
+def _signed(word: int, bits: int) -> int:
+    word &= (1 << bits) - 1
+    return word - (1 << bits) if word >> (bits - 1) else word
+
+
+class ServoFirmware:
+    """The firmware of one servo board.
+
+    ``regmap`` and ``timebase`` describe the FPGA build and the loop's rates; ``target`` the DSP
+    (costs); ``controllers`` one :class:`AxisController` per axis; ``reference`` a source from
+    :mod:`deltaservo.firmware_model.reference`; ``home_counts`` per axis the count the encoder
+    shows when the FPGA's POSITION reads 0 (homing offset, added to every read position);
+    ``apply_delay_cycles`` (APPLY_DELAY_CYCLES written at configuration; 0 = immediate),
+    ``watchdog_strobes`` (WATCHDOG_STROBES). ``strict``: raise on a missed deadline.
+    """
+
+    def __init__(self, regmap: RegisterMap, timebase: TimeBase, target: Target,
+                 controllers: list[AxisController], reference, home_counts=None, *,
+                 apply_delay_cycles: int = 2500, watchdog_strobes: int = 10,
+                 strict: bool = False) -> None:
+        n = regmap.n_axes
+        if len(controllers) != n:
+            raise FirmwareError(f"controllers must be one per axis ({n}), not {len(controllers)}")
+        if timebase.clk_hz != regmap.clk_hz:
+            raise FirmwareError(f"timebase clk_hz must equal the map's {regmap.clk_hz}, not {timebase.clk_hz}")
+        for name, v, hi in (("apply_delay_cycles", apply_delay_cycles, timebase.sample_period_cycles - 1),
+                            ("watchdog_strobes", watchdog_strobes, (1 << 16) - 1)):
+            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= hi:
+                raise FirmwareError(f"{name} must be an integer in 0..{hi}, not {v!r}")
+        self.regmap = regmap
+        self.timebase = timebase
+        self.target = target
+        self.controllers = controllers
+        self.reference = reference
+        self.home_counts = tuple(home_counts) if home_counts is not None else (0,) * n
+        self.apply_delay_cycles = apply_delay_cycles
+        self.watchdog_strobes = watchdog_strobes
+        self.strict = strict
+        self.step_cycles = [c.module.step_cycles(target) for c in controllers]
+        self._busy_until = 0      # FPGA cycle the previous routine returned
+        self._bus_free = 0        # first FPGA cycle a new Wishbone request may start
+        self._period_dsp = float(timebase.dsp_cycles_per_sample())
+
+    def _new_bus(self, origin: int) -> Bus:
+        return Bus(self.regmap, self.timebase, CycleCounter(self.target), origin, self._bus_free)
+
+    def configure(self, start_cycle: int = 0) -> FirmwareProgram:
+        """Program run once after reset from ``start_cycle``: rates, apply point, watchdog,
+        glitch filters, then CONTROL.enable (the first strobe follows; t0 is observed from the
+        irq pin, timebase rule 2). Returns the FPGA cycle it finished."""
+        bus = self._new_bus(start_cycle)
+        tb = self.timebase
+        yield bus.write("SAMPLE_PERIOD_CYCLES", tb.sample_period_cycles)
+        yield bus.write("APPLY_DELAY_CYCLES", self.apply_delay_cycles)
+        yield bus.write("WATCHDOG_STROBES", self.watchdog_strobes)
+        for i in range(self.regmap.n_axes):
+            yield bus.write("FILTER_CYCLES", tb.filter_cycles, axis=i)
+        yield bus.write("CONTROL", bus.pack("CONTROL", enable=1))
+        self._bus_free = bus.bus_free_cycle
+        self._busy_until = bus.fpga_cycle
+        return bus.fpga_cycle
+
+    def interrupt(self, k: int) -> FirmwareProgram:
+        """The control interrupt of strobe ``k`` (0-based; see the module docstring). Returns an
+        :class:`IsrResult`."""
+        tb, n = self.timebase, self.regmap.n_axes
+        irq = tb.irq_cycle(k)
+        origin = max(irq, self._busy_until)
+        bus = self._new_bus(origin)
+        bus.compute("isr_entry")
+        seq = yield bus.read("SEQ")
+        status = yield bus.read("STATUS")
+        counts, errors = [], []
+        for i in range(n):
+            word = yield bus.read("POSITION", axis=i)
+            counts.append(self.home_counts[i] + _signed(word, POSITION_BITS))
+        for i in range(n):
+            errors.append((yield bus.read("ENC_ERRORS", axis=i)))
+        strobe_time_s = k / tb.control_rate_hz
+        refs = self.reference.take(k, bus, strobe_time_s)
+        commands = []
+        for i, ctl in enumerate(self.controllers):
+            ctl.state, cmd = ctl.module.step(ctl.coeffs, ctl.state, counts[i], refs[i])
+            bus.compute_cycles(self.step_cycles[i])
+            if not COMMAND_MIN <= cmd <= COMMAND_MAX:
+                raise FirmwareError(f"axis {i} controller returned command {cmd}, outside the SQ1.15 word")
+            commands.append(cmd)
+        for i, cmd in enumerate(commands):
+            yield bus.write("COMMAND", cmd, axis=i)
+        commit = bus.write("TRIGGER", bus.pack("TRIGGER", irq_ack=1, commit=1))
+        yield commit
+        bus.compute("isr_exit")
+        end = bus.fpga_cycle
+        self._busy_until = end
+        self._bus_free = bus.bus_free_cycle
+
+        misses = []
+        if seq != ((k + 1) & 0xFFFFFFFF):
+            misses.append(DeadlineMiss(k, "seq", f"SEQ read {seq}, expected {k + 1}"))
+        next_strobe = tb.strobe_cycle(k + 1)
+        if end > next_strobe:
+            misses.append(DeadlineMiss(k, "overrun", f"interrupt returned in cycle {end}, after the next "
+                                                     f"strobe at {next_strobe}"))
+        if tb.commit_is_late(commit.fpga_cycle, tb.strobe_cycle(k), self.apply_delay_cycles):
+            misses.append(DeadlineMiss(
+                k, "late_commit", f"commit written in cycle {commit.fpga_cycle}, phase "
+                f"{commit.fpga_cycle + 1 - tb.strobe_cycle(k)} >= apply point {self.apply_delay_cycles}"))
+        if misses and self.strict:
+            raise DeadlineMissedError(misses[0])
+        dsp = bus.dsp_cycle
+        return IsrResult(k, bus.log, dsp, origin, end, dsp / self._period_dsp, tuple(counts),
+                         tuple(commands), seq, status, tuple(errors), misses)
