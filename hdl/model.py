@@ -1,0 +1,840 @@
+"""Bit-true, event-driven Python model of :class:`~deltaservo.hdl.top.ServoCore` (no simulator).
+
+The model reproduces, cycle for cycle, what the processor reads on the Wishbone bus and what the
+plant gets from the pins, but jumps over the clocks in which nothing happens, so a 1 s closed loop
+at 50 MHz costs a few hundred thousand Python operations instead of 50 M simulated clocks.
+
+Time
+    Integer ``sync`` clock cycles. Cycle 0 is the first cycle after reset (the Amaranth
+    simulator's state before its first clock edge); "in cycle *t*" means set before the clock
+    edge that ends cycle *t*. The model only moves forward: every call names a cycle at or after
+    :attr:`ServoCoreModel.now`, and inputs for a cycle must be given before the model is asked
+    about any later cycle.
+
+Inputs
+    * :meth:`~ServoCoreModel.set_encoder` / :meth:`~ServoCoreModel.add_encoder_events`: raw
+      ``a, b, index`` pin levels of one axis from a cycle on (asynchronous pins: the level is
+      what the first synchroniser stage samples at the end of that cycle). Levels set for cycle 0
+      are the resting levels after reset.
+    * :meth:`~ServoCoreModel.set_estop`: raw ``estop_n`` level from a cycle on (1 after reset).
+    * :meth:`~ServoCoreModel.write` / :meth:`~ServoCoreModel.read`: one Wishbone B4 classic
+      request (``cyc & stb``) in a cycle; a write takes effect on the edge that ends it, a read
+      returns the value the register held in that cycle (the bank acks it, with that data, in
+      the next cycle). A master must wait for the ack, so two requests are >= 2 cycles apart.
+      Addresses come from :attr:`ServoCoreModel.regmap` (:mod:`deltaservo.hdl.regmap`).
+
+Outputs (lists of records in cycle order, filled as the model advances)
+    * :attr:`~ServoCoreModel.dac_updates`: :class:`DacUpdate` per served DAC update: the cycle
+      ``start`` was served, the first cycle ``ldac_n`` is low (every channel's output changes
+      then, all at once) and the signed codes. :attr:`~ServoCoreModel.dac_frames`: every 24-bit
+      SPI frame (init frames included) with the cycle ``sync_n`` falls.
+    * :attr:`~ServoCoreModel.pwm_loads`: :class:`PwmLoad` each time the compare set, signs, top
+      or off state loaded at a period boundary differs from the previous one (complete up to
+      the cycle given to :meth:`~ServoCoreModel.flush_pwm`); :meth:`~ServoCoreModel.pwm_pins`
+      rebuilds the pin waveforms cycle by cycle (slow; for verification).
+    * :attr:`~ServoCoreModel.active_changes` (command set in force), :attr:`~ServoCoreModel.
+      drive_enable_changes`, :attr:`~ServoCoreModel.irq_changes`: ``(cycle, value)``.
+    * :meth:`~ServoCoreModel.next_strobe_cycle` predicts the next sample strobe.
+
+Assumptions
+    The hardware version modelled is the one in this tree (``hdl/top.py`` and the cores it
+    instantiates); ``tests/test_model.py`` checks the model against the Amaranth simulation of
+    it. The model does not store pin waveforms of the DAC SPI or PWM outputs on the hot path,
+    only the frames, updates and compare loads that define them. Counters that the hardware
+    could only reach after 2**32 cycles (edge timers) saturate as in hardware.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from deltaservo.hdl.dac import HALF_PERIODS_PER_FRAME, PU_REF_BIT, REG_DAC, frame_word
+from deltaservo.hdl.dac import ADDR_ALL, RANGE_BIPOLAR_10V, REG_POWER, REG_RANGE
+from deltaservo.hdl.formats import COMMAND_BITS, COMMAND_FRAC_BITS
+from deltaservo.hdl.pwm import MUL_CYCLES_PER_CHANNEL
+from deltaservo.hdl.quadrature import SETTLE_CYCLES
+from deltaservo.hdl.regmap import (DEFAULT_CLK_HZ, DEFAULT_PWM_FREQUENCY_HZ, DEFAULT_SAMPLE_RATE_HZ,
+                                   UNMAPPED_READ_VALUE, Access, build_register_map)
+from deltaservo.hdl.top import DAC_CHANNELS
+
+__all__ = ["ServoCoreModel", "ModelInputError", "DacUpdate", "DacFrame", "PwmLoad",
+           "SYNC_STAGES"]
+
+#: synchroniser flip-flops on every raw input (encoder pins, e-stop)
+SYNC_STAGES = 2
+
+_M32 = (1 << 32) - 1
+_SAT16 = (1 << 16) - 1
+_INF = float("inf")
+_CMD_MASK = (1 << COMMAND_BITS) - 1
+
+
+class ModelInputError(ValueError):
+    """An input the model cannot take: out of time order, out of range or against the bus rules."""
+
+
+@dataclass(frozen=True)
+class DacUpdate:
+    """One DAC update: ``start`` served in ``start_cycle``, ``ldac_n`` low from ``ldac_cycle``."""
+
+    start_cycle: int
+    ldac_cycle: int
+    dac: int
+    codes: tuple[int, ...]  # signed SQ1.15 per channel (0 while safe)
+
+
+@dataclass(frozen=True)
+class DacFrame:
+    """One 24-bit SPI frame of DAC ``dac`` whose ``sync_n`` goes low in ``sync_cycle``."""
+
+    sync_cycle: int
+    dac: int
+    word: int
+
+
+@dataclass(frozen=True)
+class PwmLoad:
+    """Compare set loaded at a period boundary; ``cycle`` is the first cycle of the new period."""
+
+    cycle: int
+    top_cycles: int
+    off: bool
+    compares: tuple[int, ...]
+    signs: tuple[int, ...]
+
+
+def _signed16(v):
+    v &= _CMD_MASK
+    return v - (1 << COMMAND_BITS) if v >> (COMMAND_BITS - 1) else v
+
+
+class _Decoder:
+    """One QuadratureDecoder, resolved lazily from the raw pin change list.
+
+    Filter-stage events (an accepted level flip, a rejected glitch) are found per pin from run
+    durations: a synchronised level that differs from the accepted one from cycle ``s`` on is
+    accepted in cycle ``s + n - 1`` (``n = max(filter_cycles, 1)``) unless the pin changes back
+    first, which is a glitch in the cycle it changes back. Their effect on the outputs shows 2
+    cycles later (decode register, then the output registers).
+    """
+
+    __slots__ = ("ev_c", "ev_l", "ptr", "p", "L", "oa", "rs", "n", "f_from", "f_queue",
+                 "done_x", "last_raw", "position", "direction", "illegal_count", "glitch_count",
+                 "illegal_flag", "glitch_flag", "armed", "latched", "index_position", "started",
+                 "v_last", "period", "arm_block_u")
+
+    def __init__(self, filter_cycles):
+        self.ev_c = []          # synchronised change cycle (raw cycle + 2)
+        self.ev_l = []          # pin levels a | b << 1 | index << 2 from that cycle
+        self.ptr = 0
+        self.p = 0              # synchronised levels seen so far
+        self.L = 0              # accepted levels
+        self.oa = [_INF, _INF, _INF]  # accept cycle of each pin's open run
+        self.rs = [0, 0, 0]     # start cycle of each pin's open run
+        self.n = max(filter_cycles, 1)
+        self.f_from = 0
+        self.f_queue = []       # (cycle, filter_cycles) not yet reached
+        self.done_x = SETTLE_CYCLES  # filter cycles < done_x are resolved
+        self.last_raw = -1
+        self.position = 0
+        self.direction = 0
+        self.illegal_count = self.glitch_count = 0
+        self.illegal_flag = self.glitch_flag = 0
+        self.armed = self.latched = 0
+        self.index_position = 0
+        self.started = False
+        self.v_last = 0
+        self.period = 0
+        self.arm_block_u = -1
+
+    def add(self, cycle, levels):
+        if cycle == 0 and self.last_raw <= 0:
+            self.p = self.L = levels  # resting levels loaded during the settle cycles
+            self.last_raw = 0
+            return
+        c = cycle + SYNC_STAGES
+        if cycle == self.last_raw:
+            self.ev_l[-1] = levels
+            return
+        self.ev_c.append(c)
+        self.ev_l.append(levels)
+        self.last_raw = cycle
+
+    def set_filter(self, cycle, filter_cycles):
+        self.f_queue.append((cycle, max(filter_cycles, 1)))
+
+    def resolve(self, X):
+        """Apply every filter-stage event in cycles < X."""
+        if X <= self.done_x:
+            return
+        ev_c, ev_l = self.ev_c, self.ev_l
+        nev = len(ev_c)
+        i = self.ptr
+        oa = self.oa
+        fq = self.f_queue
+        while True:
+            c = ev_c[i] if i < nev else _INF
+            a0, a1, a2 = oa
+            amin = a0 if a0 < a1 else a1
+            if a2 < amin:
+                amin = a2
+            x = c if c < amin else amin
+            if fq and fq[0][0] <= x and fq[0][0] < X:
+                w, n = fq.pop(0)
+                self.n, self.f_from = n, w
+                for k in range(3):
+                    if oa[k] != _INF:
+                        oa[k] = max(w, self.rs[k] + n - 1)
+                continue
+            if x >= X:
+                break
+            acc = gl = 0
+            pre = self.L
+            if c == x:
+                lv = ev_l[i]
+                i += 1
+                ch = lv ^ self.p
+                self.p = lv
+                if ch:
+                    for k in (0, 1, 2):
+                        if ch >> k & 1:
+                            if oa[k] != _INF:
+                                gl += 1
+                                oa[k] = _INF
+                            else:
+                                s = x + self.n - 1
+                                oa[k] = s if s > self.f_from else self.f_from
+                                self.rs[k] = x
+            if oa[0] == x:
+                acc |= 1
+                oa[0] = _INF
+            if oa[1] == x:
+                acc |= 2
+                oa[1] = _INF
+            if oa[2] == x:
+                acc |= 4
+                oa[2] = _INF
+            if acc:
+                self.L = pre ^ acc
+            if acc or gl:
+                self._apply(x, acc, gl, pre)
+        self.ptr = i
+        self.done_x = X
+
+    def _apply(self, x, acc, gl, pre):
+        if gl:
+            self.glitch_count = min(self.glitch_count + gl, _SAT16)
+            self.glitch_flag = 1
+        ab = acc & 3
+        if ab == 3:
+            if self.illegal_count != _SAT16:
+                self.illegal_count += 1
+            self.illegal_flag = 1
+        elif ab:
+            la, lb = pre & 1, pre >> 1 & 1
+            up = (la == lb) if ab == 1 else (la != lb)  # A leading B counts up
+            self.position = (self.position + (1 if up else -1)) & _M32
+            self.direction = int(up)
+            v = x + 2
+            if self.started:
+                self.period = min(v - self.v_last, _M32)
+            self.started = True
+            self.v_last = v
+        if acc & 4 and not pre & 4 and x + 1 != self.arm_block_u and self.armed:
+            self.armed, self.latched = 0, 1
+            self.index_position = self.position
+
+    def arm(self, t):
+        self.resolve(t - 1)
+        self.armed, self.latched = 1, 0
+        self.arm_block_u = t
+
+    def clear(self, t):
+        self.resolve(t - 1)
+        self.illegal_count = self.glitch_count = 0
+        self.illegal_flag = self.glitch_flag = 0
+
+    def outputs(self, t):
+        """(position, edge_period, edge_age, illegal, glitch, ill_flag, gl_flag, armed, latched,
+        index_position, direction) as the decoder drives them in cycle t."""
+        self.resolve(t - 1)
+        age = min(t - self.v_last if self.started else t, _M32)
+        return (self.position, self.period, age, self.illegal_count, self.glitch_count,
+                self.illegal_flag, self.glitch_flag, self.armed, self.latched,
+                self.index_position, self.direction)
+
+
+class ServoCoreModel:
+    """Event-driven bit-true model of ``ServoCore(n_axes, clk_hz, output, ...)``.
+
+    Same parameters as :class:`~deltaservo.hdl.top.ServoCore` (bad values raise the same
+    ``ValueError``). See the module docstring for the time convention, inputs and outputs.
+    """
+
+    def __init__(self, n_axes: int = 3, clk_hz: int = DEFAULT_CLK_HZ, output: str = "both", *,
+                 sample_rate_hz: float = DEFAULT_SAMPLE_RATE_HZ,
+                 pwm_frequency_hz: float = DEFAULT_PWM_FREQUENCY_HZ):
+        rm = build_register_map(n_axes, clk_hz, output, sample_rate_hz=sample_rate_hz,
+                                pwm_frequency_hz=pwm_frequency_hz)
+        self.regmap = rm
+        self.n_axes = n = n_axes
+        self._by_addr = rm.by_address()
+        self._addr_mask = (1 << rm.addr_width) - 1
+        self._rw = {p.address: p.register.reset for p in rm.registers if p.register.access is Access.RW}
+        self._fields = {}
+        for name in ("TRIGGER", "STATUS", "BUS_ERROR", "ENC_ERRORS", "ENC_STATUS", "CONTROL", "PWM_CONFIG"):
+            if name in rm:
+                self._fields[name] = {f.name: f for f in rm.definition(name).fields}
+        ft = self._fields["TRIGGER"]
+        self._m_ack = ft["irq_ack"].mask
+        self._m_commit = ft["commit"].mask
+        self._m_clear = ft["clear_faults"].mask
+        self._m_clear_enc = ft["clear_enc_errors"].mask
+        self._arm_lsb = ft["index_arm"].lsb
+        self._m_enable = self._fields["CONTROL"]["enable"].mask
+        fb = self._fields["BUS_ERROR"]
+        self._e_unmapped_read = fb["unmapped_read"].mask
+        self._e_unmapped_write = fb["unmapped_write"].mask
+        self._e_ro_write = fb["ro_write"].mask
+        for reg in ("ENC_ERRORS", "ENC_STATUS"):
+            for fname, f in self._fields[reg].items():
+                setattr(self, "_lsb_" + fname, f.lsb)
+
+        def reset(name):
+            return rm.definition(name).reset if name in rm else 0
+
+        self.now = 0
+        self.t = 0
+        self._last_req = -2
+        # RW registers the cores read (mirrors of self._rw)
+        self._enable = reset("CONTROL") & self._m_enable
+        self._period = reset("SAMPLE_PERIOD_CYCLES")
+        self._apply_delay = reset("APPLY_DELAY_CYCLES")
+        self._wd_n = reset("WATCHDOG_STROBES")
+        self._sclk_div = reset("DAC_SCLK_DIV")
+        self._pwm_top = reset("PWM_TOP_CYCLES")
+        self._cmd_reg = [[0, 0, 0] for _ in range(n)]  # (value before, value from, from cycle)
+        self._bus_error = 0
+        self._trig_at, self._trig_val = -1, 0
+        # timebase
+        self._ph, self._last_phase, self._seq, self._irq, self._ovr = 0, 1, 0, 0, 0
+        # command path
+        self._pending, self._staged, self._active = 0, (0,) * n, (0,) * n
+        self._applied, self._applied_seq, self._late = 0, 0, 0
+        # safety
+        self._missed, self._fed, self._fwd, self._fes, self._fault_seq, self._safe_d = 0, 1, 0, 0, 0, 0
+        self._estop_ev = []  # (synchronised cycle, level)
+        self._estop_ptr = 0
+        self._estop_sync = 1
+        self._estop_last_raw = -1
+        # snapshot registers
+        self._seq_snap = 0
+        self._snap = [(0,) * 6 for _ in range(n)]
+        self._dec = [_Decoder(reset("FILTER_CYCLES")) for _ in range(n)]
+        # DACs: one AD5754R per 4 axes
+        self.n_dacs = -(-n // DAC_CHANNELS) if rm.has_dac else 0
+        self._dac_ch = [min(DAC_CHANNELS, n - j * DAC_CHANNELS) for j in range(self.n_dacs)]
+        self._dac_owed = [0] * self.n_dacs
+        h0 = self._sclk_div + 1
+        self._dac_idle = [1 + 2 * HALF_PERIODS_PER_FRAME * h0] * self.n_dacs
+        self.dac_updates: list[DacUpdate] = []
+        self.dac_frames: list[DacFrame] = []
+        for j, n_ch in enumerate(self._dac_ch):
+            power = (1 << n_ch) - 1 | 1 << PU_REF_BIT
+            for k, word in enumerate((frame_word(REG_RANGE, ADDR_ALL, RANGE_BIPOLAR_10V),
+                                      frame_word(REG_POWER, 0, power))):
+                self.dac_frames.append(DacFrame(1 + k * HALF_PERIODS_PER_FRAME * h0, j, word))
+        # PWM (lazy: advanced to each change of its inputs)
+        self._has_pwm = rm.has_pwm
+        self._pw_tt, self._pw_T, self._pw_off = 0, 1, True
+        self._pw_cmp, self._pw_sign = (0,) * n, (0,) * n
+        self._pw_mul = None
+        self._pw_mul_cycles = MUL_CYCLES_PER_CHANNEL * n + 1
+        self.pwm_loads: list[PwmLoad] = []
+        self._pwm_config_changes = [(0, reset("PWM_CONFIG"))]
+        # logs
+        self.active_changes: list[tuple[int, tuple[int, ...]]] = []
+        self.drive_enable_changes: list[tuple[int, int]] = [(0, 1)]
+        self.irq_changes: list[tuple[int, int]] = [(0, 0)]
+        self._safe_log = 0
+
+    # ----------------------------------------------------------------------------------- inputs
+
+    def _check_cycle(self, name, cycle, earliest):
+        if isinstance(cycle, bool) or not isinstance(cycle, int) or cycle < earliest:
+            raise ModelInputError(f"{name} cycle must be an integer >= {earliest}, not {cycle!r}")
+
+    def set_encoder(self, axis: int, cycle: int, a: int, b: int, index: int = 0) -> None:
+        """Raw pin levels of encoder ``axis`` from ``cycle`` (>= :attr:`now`) on."""
+        if not (isinstance(axis, int) and 0 <= axis < self.n_axes):
+            raise ModelInputError(f"axis must be in 0..{self.n_axes - 1}, not {axis!r}")
+        dec = self._dec[axis]
+        self._check_cycle("encoder event", cycle, max(self.now, dec.last_raw))
+        dec.add(cycle, (a & 1) | (b & 1) << 1 | (index & 1) << 2)
+
+    def add_encoder_events(self, axis: int, events) -> None:
+        """Several ``(cycle, a, b, index)`` level changes of encoder ``axis``, in cycle order."""
+        if not (isinstance(axis, int) and 0 <= axis < self.n_axes):
+            raise ModelInputError(f"axis must be in 0..{self.n_axes - 1}, not {axis!r}")
+        dec = self._dec[axis]
+        last = max(self.now, dec.last_raw)
+        for cycle, a, b, index in events:
+            if cycle < last:
+                raise ModelInputError(f"encoder event cycle must be >= {last}, not {cycle!r}")
+            dec.add(cycle, (a & 1) | (b & 1) << 1 | (index & 1) << 2)
+            last = cycle
+
+    def set_estop(self, cycle: int, estop_n: int) -> None:
+        """Raw ``estop_n`` pin level (active low) from ``cycle`` (>= :attr:`now`) on."""
+        self._check_cycle("estop", cycle, max(self.now, self._estop_last_raw))
+        ev = self._estop_ev
+        c = cycle + SYNC_STAGES
+        if ev and ev[-1][0] == c:
+            ev.pop()
+        ev.append((c, estop_n & 1))
+        self._estop_last_raw = cycle
+
+    def _bus_request(self, cycle):
+        self._check_cycle("bus request", cycle, max(self.now, self._last_req + 2))
+        self._last_req = cycle
+
+    def read(self, cycle: int, addr: int) -> int:
+        """Read request in ``cycle``: the 32-bit word acked in ``cycle + 1``."""
+        self._bus_request(cycle)
+        self._advance(cycle)
+        addr &= self._addr_mask
+        placed = self._by_addr.get(addr)
+        if placed is None:
+            value, err = UNMAPPED_READ_VALUE, self._e_unmapped_read
+        else:
+            value, err = self._read_value(placed), 0
+        self._advance(cycle + 1)
+        self._bus_error |= err
+        self.now = cycle + 1
+        return value
+
+    def write(self, cycle: int, addr: int, value: int, sel: int = 0xF) -> None:
+        """Write request in ``cycle`` (``sel``: byte enables); effective from ``cycle + 1``."""
+        self._bus_request(cycle)
+        self._advance(cycle + 1)
+        self.now = cycle + 1
+        t = self.t
+        placed = self._by_addr.get(addr & self._addr_mask)
+        wmask = 0
+        for i in range(4):
+            if sel >> i & 1:
+                wmask |= 0xFF << (8 * i)
+        wdata = value & wmask
+        if placed is None:
+            self._bus_error |= self._e_unmapped_write
+            return
+        reg = placed.register
+        width_mask = (1 << reg.width) - 1
+        if reg.access is Access.RO:
+            self._bus_error |= self._e_ro_write
+        elif reg.access is Access.WO:
+            self._trig_at, self._trig_val = t, wdata & width_mask
+        elif reg.access is Access.W1C:
+            self._bus_error &= ~(wdata & width_mask)
+        else:
+            old = self._rw[placed.address]
+            new = ((old & ~wmask) | wdata) & width_mask
+            self._rw[placed.address] = new
+            self._rw_changed(reg.name, placed.axis, new, t)
+        self._log_safe()
+
+    def _rw_changed(self, name, axis, value, t):
+        if name == "CONTROL":
+            self._enable = value & self._m_enable
+        elif name == "SAMPLE_PERIOD_CYCLES":
+            self._period = value
+        elif name == "APPLY_DELAY_CYCLES":
+            self._apply_delay = value
+        elif name == "WATCHDOG_STROBES":
+            self._wd_n = value
+        elif name == "DAC_SCLK_DIV":
+            self._sclk_div = value
+        elif name == "PWM_TOP_CYCLES":
+            self._pwm_advance(t)
+            self._pwm_top = value
+        elif name == "PWM_CONFIG":
+            self._pwm_config_changes.append((t, value))
+        elif name == "FILTER_CYCLES":
+            self._dec[axis].set_filter(t, value)
+        elif name == "COMMAND":
+            r = self._cmd_reg[axis]
+            r[0] = r[1] if t - 1 >= r[2] else r[0]  # the value before this write (seen in t - 1)
+            r[1], r[2] = value, t
+
+    def advance(self, cycle: int) -> None:
+        """Bring the model to ``cycle``: every input before it is final from now on."""
+        self._check_cycle("advance", cycle, self.now)
+        self._advance(cycle)
+        self.now = cycle
+
+    # ---------------------------------------------------------------------------------- queries
+
+    @property
+    def irq(self) -> int:
+        """irq pin level in cycle :attr:`now` (after :meth:`advance`)."""
+        return self._irq
+
+    def next_strobe_cycle(self) -> int | None:
+        """The next strobe cycle (>= :attr:`now`) if no register changes; None when stopped."""
+        self._advance(self.now)
+        if not self._enable:
+            return None
+        return self.t if self._ph == 0 else self.t + self._last_phase - self._ph + 1
+
+    def flush_pwm(self, cycle: int) -> None:
+        """Advance to ``cycle`` and complete :attr:`pwm_loads` for every period whose compares
+        were sampled before it."""
+        self.advance(max(cycle, self.now))
+        self._pwm_advance(cycle)
+
+    def _read_value(self, placed):
+        reg = placed.register
+        name = reg.name
+        if reg.access is Access.WO:
+            return 0
+        if reg.constant:
+            return reg.reset
+        if reg.access is Access.RW:
+            return self._rw[placed.address]
+        if reg.access is Access.W1C:
+            return self._bus_error
+        if placed.axis is not None:
+            return self._snap[placed.axis][_SNAP_INDEX[name]]
+        if name == "STATUS":
+            return self._status()
+        if name == "SEQ":
+            return self._seq_snap
+        if name == "APPLIED_SEQ":
+            return self._applied_seq
+        if name == "FAULT_SEQ":
+            return self._fault_seq
+        if name == "LATE_COMMIT_COUNT":
+            return self._late
+        if name == "IRQ_OVERRUN_COUNT":
+            return self._ovr
+        raise AssertionError(f"register {name} not modelled")  # a new register in the map
+
+    def _safe_now(self):
+        wd_cause = self._wd_n != 0 and self._missed >= self._wd_n
+        return int(bool(self._fwd or self._fes or wd_cause or not self._estop_sync))
+
+    def _status(self):
+        f = self._fields["STATUS"]
+        safe = self._safe_now()
+        t = self.t
+        busy = any(t < idle for idle in self._dac_idle)
+        bits = {"irq_pending": self._irq, "safe": safe, "drive_enable": 1 - safe,
+                "fault_watchdog": self._fwd, "fault_estop": self._fes,
+                "commit_pending": self._pending, "bus_error": int(self._bus_error != 0),
+                "dac_busy": int(busy)}
+        word = 0
+        for name, v in bits.items():
+            word |= v << f[name].lsb
+        return word
+
+    def _log_safe(self):
+        safe = self._safe_now()
+        if safe != self._safe_log:
+            self._safe_log = safe
+            self.drive_enable_changes.append((self.t, 1 - safe))
+
+    # -------------------------------------------------------------------------------- scheduler
+
+    def _advance(self, target):
+        while self.t < target:
+            h = self._next_event()
+            if h >= target:
+                self._jump(target)
+                return
+            if h > self.t:
+                self._jump(h)
+            self._step()
+
+    def _next_event(self):
+        t = self.t
+        if self._trig_at == t or self._applied:
+            return t
+        ph = self._ph
+        if self._enable:
+            if ph == 0:
+                return t
+            nxt = t + self._last_phase - ph + 1
+        else:
+            if ph != 0:
+                return t
+            nxt = _INF
+        if self._pending:
+            d = self._apply_delay
+            if d == 0 or ph == d:
+                return t
+            if self._enable and ph < d <= self._last_phase:
+                nxt = min(nxt, t + d - ph)
+        wd_n = self._wd_n
+        if wd_n == 0:
+            if self._missed or not self._fed:
+                return t
+            wd_cause = False
+        else:
+            wd_cause = self._missed >= wd_n
+        est = not self._estop_sync
+        if (wd_cause and not self._fwd) or (est and not self._fes):
+            return t
+        safe = self._fwd or self._fes or wd_cause or est
+        if bool(safe) != bool(self._safe_d):
+            return t
+        for j, owed in enumerate(self._dac_owed):
+            if owed:
+                s = self._dac_idle[j]
+                if s <= t:
+                    return t
+                nxt = min(nxt, s)
+        if self._trig_at > t:
+            nxt = min(nxt, self._trig_at)
+        if self._estop_ptr < len(self._estop_ev):
+            nxt = min(nxt, self._estop_ev[self._estop_ptr][0])
+        return nxt
+
+    def _jump(self, t2):
+        """Move a settled state from cycle self.t to t2: only counters advance."""
+        if t2 <= self.t:
+            return
+        if self._enable:
+            self._ph += t2 - self.t
+            if self._ph == self._last_phase + 1:
+                self._ph = 0
+        self._safe_d = self._safe_now()
+        self.t = t2
+        self._update_estop()
+        self._log_safe()
+
+    def _update_estop(self):
+        ev, i, t = self._estop_ev, self._estop_ptr, self.t
+        while i < len(ev) and ev[i][0] <= t:
+            self._estop_sync = ev[i][1]
+            i += 1
+        self._estop_ptr = i
+
+    def _shadow(self, axis, t):
+        r = self._cmd_reg[axis]
+        return r[1] if t - 1 >= r[2] else r[0]
+
+    def _step(self):
+        """Registers of cycle t + 1 from those of cycle t (every core but the lazy ones)."""
+        t = self.t
+        en = self._enable
+        ph = self._ph
+        strobe = en and ph == 0
+        trig = self._trig_val if self._trig_at == t else 0
+        ack = trig & self._m_ack
+        commit = trig & self._m_commit
+        seq = self._seq
+        applied = self._applied
+
+        if strobe:  # snapshot: every axis' outputs in cycle t, on the edge that ends it
+            for i, dec in enumerate(self._dec):
+                o = dec.outputs(t)
+                errors = o[3] << self._lsb_illegal_count | o[4] << self._lsb_glitch_count
+                status = (o[5] << self._lsb_illegal_flag | o[6] << self._lsb_glitch_flag
+                          | o[7] << self._lsb_index_armed | o[8] << self._lsb_index_latched
+                          | o[10] << self._lsb_direction)
+                self._snap[i] = (o[0], o[1], o[2], errors, status, o[9])
+            self._seq_snap = (seq + 1) & _M32
+        if trig:
+            if trig & self._m_clear_enc:
+                for dec in self._dec:
+                    dec.clear(t)
+            arm = trig >> self._arm_lsb
+            for i, dec in enumerate(self._dec):
+                if arm >> i & 1:
+                    dec.arm(t)
+
+        # timebase
+        if not en or ph == self._last_phase:
+            ph_n = 0
+        else:
+            ph_n = ph + 1
+        if strobe:
+            p = self._period
+            self._last_phase = 1 if p < 2 else p - 1
+            self._seq = (seq + 1) & _M32
+            if self._irq and not ack and self._ovr != _SAT16:
+                self._ovr += 1
+            if not self._irq:
+                self._irq = 1
+                self.irq_changes.append((t + 1, 1))
+        elif ack and self._irq:
+            self._irq = 0
+            self.irq_changes.append((t + 1, 0))
+
+        # command path
+        d = self._apply_delay
+        apply_now = self._pending and (d == 0 or ph == d)
+        active_old = self._active
+        if apply_now:
+            self._pwm_advance(t + 1)
+            self._active = self._staged
+            self._applied_seq = seq
+            self._pending = 0
+            self.active_changes.append((t + 1, self._active))
+        self._applied = int(bool(apply_now))
+        if commit:
+            self._staged = tuple(_signed16(self._shadow(i, t)) for i in range(self.n_axes))
+            self._pending = 1
+            if d != 0 and ph >= d and self._late != _SAT16:
+                self._late += 1
+
+        # safety monitor
+        wd_n = self._wd_n
+        wd_on = wd_n != 0
+        missed, fed = self._missed, self._fed
+        wd_cause = wd_on and missed >= wd_n
+        est = not self._estop_sync
+        any_fault = self._fwd or self._fes
+        safe = bool(any_fault or wd_cause or est)
+        if not any_fault and (wd_cause or est):
+            self._fault_seq = seq
+        if wd_cause:
+            self._fwd = 1
+        elif trig & self._m_clear:
+            self._fwd = 0
+        if est:
+            self._fes = 1
+        elif trig & self._m_clear:
+            self._fes = 0
+        if not wd_on or applied:
+            self._missed = 0
+        elif strobe and not fed and missed != _SAT16:
+            self._missed = missed + 1
+        if not wd_on:
+            self._fed = 1
+        elif strobe:
+            self._fed = 0
+        elif applied:
+            self._fed = 1
+        safe_rise = safe and not self._safe_d
+        self._safe_d = int(safe)
+
+        # DAC update requests
+        for j in range(self.n_dacs):
+            start = self._dac_owed[j] and t >= self._dac_idle[j]
+            if applied or safe_rise:
+                self._dac_owed[j] = 1
+            elif start:
+                self._dac_owed[j] = 0
+            if start:
+                self._dac_start(j, t, (0,) * self._dac_ch[j] if safe else
+                                active_old[j * DAC_CHANNELS:j * DAC_CHANNELS + self._dac_ch[j]])
+
+        self._ph = ph_n
+        self.t = t + 1
+        self._update_estop()
+        self._log_safe()
+
+    def _dac_start(self, j, t, codes):
+        h = self._sclk_div + 1
+        frame = HALF_PERIODS_PER_FRAME * h
+        for k, code in enumerate(codes):
+            self.dac_frames.append(DacFrame(t + 1 + k * frame, j, frame_word(REG_DAC, k, code)))
+        ldac = t + 1 + len(codes) * frame
+        self.dac_updates.append(DacUpdate(t, ldac, j, tuple(codes)))
+        self._dac_idle[j] = ldac + h
+
+    # ------------------------------------------------------------------------------------- PWM
+
+    def _pwm_advance(self, limit):
+        """Process every counter turn (duty and top sampling) in cycles < limit."""
+        if not self._has_pwm:
+            return
+        tt = self._pw_tt
+        while tt < limit:
+            if self._pw_mul is None:
+                top_in = self._pwm_top
+                top = top_in or 1
+                off = top_in == 0
+                act = self._active
+                cmp = tuple(abs(v) * top >> COMMAND_FRAC_BITS for v in act)
+                sign = tuple(int(v < 0) for v in act)
+                ready = tt + self._pw_mul_cycles
+                if (top == self._pw_T and ready <= tt + top and off == self._pw_off
+                        and cmp == self._pw_cmp and sign == self._pw_sign):
+                    # steady: every period until limit samples and loads the same set
+                    k = -(-(limit - tt) // (2 * top))
+                    tt += 2 * top * k
+                    continue
+                self._pw_mul = (ready, top, off, cmp, sign)
+            nb = tt + self._pw_T  # boundary: last cycle of this period
+            m = self._pw_mul
+            if m[0] <= nb:
+                self._pw_mul = None
+                _, top, off, cmp, sign = m
+                if (top, off, cmp, sign) != (self._pw_T, self._pw_off, self._pw_cmp, self._pw_sign):
+                    self.pwm_loads.append(PwmLoad(nb + 1, top, off, cmp, sign))
+                self._pw_T, self._pw_off, self._pw_cmp, self._pw_sign = top, off, cmp, sign
+            tt = nb + self._pw_T
+        self._pw_tt = tt
+
+    def pwm_pins(self, end: int) -> list[tuple[int, int, int, int]]:
+        """``(cycle, pwm_h, pwm_l, dir)`` pin words (bit i = axis i) at every change before
+        ``end``, rebuilt clock by clock from the loads, the safe state and PWM_CONFIG (slow)."""
+        self.flush_pwm(end)
+        n = self.n_axes
+        loads = [PwmLoad(0, 1, True, (0,) * n, (0,) * n)] + [ld for ld in self.pwm_loads if ld.cycle < end]
+        safe_ch = [(c, 1 - v) for c, v in self.drive_enable_changes]
+        cfg = self._pwm_config_changes
+        fm = self._fields["PWM_CONFIG"]
+        out = [(0, 0, 0, 0)]
+        h_prev = [0] * n
+        dt = [0] * n
+        blocked = 1
+        li = si = ci = 0
+        ld = loads[0]
+        p0 = 0
+        safe = 0
+        cfgv = cfg[0][1]
+        pins = (0, 0, 0)
+        for t in range(end - 1):
+            if li + 1 < len(loads) and loads[li + 1].cycle == t:
+                li += 1
+                ld, p0 = loads[li], t
+            while si < len(safe_ch) and safe_ch[si][0] <= t:
+                safe = safe_ch[si][1]
+                si += 1
+            while ci < len(cfg) and cfg[ci][0] <= t:
+                cfgv = cfg[ci][1]
+                ci += 1
+            top = ld.top_cycles
+            j = (t - p0) % (2 * top)
+            r = top - j if j < top else j - top + 1
+            boundary = j == 2 * top - 1
+            mode = (cfgv & fm["mode"].mask) >> fm["mode"].lsb
+            dead = (cfgv & fm["deadtime_cycles"].mask) >> fm["deadtime_cycles"].lsb
+            gate = not (safe or blocked or ld.off)
+            hw = lw = dw = 0
+            for i in range(n):
+                h = r <= ld.compares[i]
+                dt_next = dead + 1 if h != h_prev[i] else max(dt[i] - 1, 0)
+                h_prev[i], dt[i] = h, dt_next
+                quiet = dt_next == 0
+                if mode:
+                    hw |= (gate and h and quiet) << i
+                    lw |= (gate and not h and quiet) << i
+                else:
+                    hw |= (gate and h) << i
+                dw |= (gate and ld.signs[i]) << i
+            if safe:
+                blocked = 1
+            elif boundary:
+                blocked = 0
+            if (hw, lw, dw) != pins:
+                pins = (hw, lw, dw)
+                out.append((t + 1, hw, lw, dw))
+        return out
+
+
+_SNAP_INDEX = {"POSITION": 0, "EDGE_PERIOD_CYCLES": 1, "EDGE_AGE_CYCLES": 2, "ENC_ERRORS": 3,
+               "ENC_STATUS": 4, "INDEX_POSITION": 5}

@@ -1,0 +1,254 @@
+"""hdl/model.py (event-driven ServoCore model) against the Amaranth simulation of ServoCore.
+
+Both get the same stimulus: raw encoder and e-stop pin levels at given cycles, and Wishbone
+requests at given cycles. The simulation side records every bus read (data at the ack) and every
+change of the DAC, PWM, drive_enable and irq pins; the model side gives the same records from its
+reads and output lists. They must be identical.
+"""
+
+import random
+
+import pytest
+from amaranth.sim import Simulator
+
+from deltaservo.hdl.dac import REG_DAC
+from deltaservo.hdl.model import DacFrame, ModelInputError, ServoCoreModel
+from deltaservo.hdl.regmap import Access
+from deltaservo.hdl.top import ServoCore
+
+CLK_PERIOD_S = 20e-9
+QUAD_UP = [(0, 0), (1, 0), (1, 1), (0, 1)]  # A leads B: counts up
+
+
+# ------------------------------------------------------------------------------ stimulus
+
+
+class Stimulus:
+    """A cycle-stamped list of pin and bus actions, addresses by name through the register map."""
+
+    def __init__(self, regmap):
+        self.rm = regmap
+        self.pins = []   # (cycle, kind, axis, value...)
+        self.bus = []    # (cycle, "r"|"w", addr, value, sel)
+        self._bus_free = 1
+
+    def encoder(self, cycle, axis, a, b, index=0):
+        self.pins.append((cycle, "enc", axis, a, b, index))
+
+    def estop(self, cycle, level):
+        self.pins.append((cycle, "estop", 0, level))
+
+    def _bus_at(self, cycle):
+        cycle = max(cycle, self._bus_free)
+        self._bus_free = cycle + 2  # Wishbone classic: wait for the ack before the next request
+        return cycle
+
+    def read(self, cycle, name=None, axis=None, *, addr=None):
+        c = self._bus_at(cycle)
+        self.bus.append((c, "r", self.rm.address(name, axis) if addr is None else addr, 0, 0xF))
+        return c
+
+    def write(self, cycle, name, value, axis=None, *, addr=None, sel=0xF):
+        c = self._bus_at(cycle)
+        self.bus.append((c, "w", self.rm.address(name, axis) if addr is None else addr,
+                         value & 0xFFFFFFFF, sel))
+        return c
+
+    def pulse(self, cycle, *fields, index_arm=0):
+        trig = self.rm.definition("TRIGGER")
+        value = sum(trig.field(f).mask for f in fields) | index_arm << trig.field("index_arm").lsb
+        return self.write(cycle, "TRIGGER", value)
+
+    def sweep(self, cycle):
+        """Read every mapped register once; returns the cycle after the last request."""
+        c = cycle
+        for p in self.rm.registers:
+            c = self.read(c, addr=p.address) + 2
+        return c
+
+
+def run_sim(core, stim, end):
+    """Amaranth simulation: (reads, pin change records) for cycles 0 .. end - 1."""
+    reads = []
+    changes = {}
+    t_edge = {}
+    period_fs = round(CLK_PERIOD_S * 1e15)
+    actions = {}
+    for act in stim.pins:
+        actions.setdefault(act[0], []).append(act)
+    for act in stim.bus:
+        actions.setdefault(act[0], []).append(act)
+        actions.setdefault(act[0] + 1, []).append((act[0] + 1, "ack", act[1], act[2]))
+    n = core.n_axes
+    watched = ["drive_enable", "irq"]
+    if core.regmap.has_dac:
+        watched += ["dac_sclk", "dac_sdin", "dac_sync_n", "dac_ldac_n"]
+    if core.regmap.has_pwm:
+        watched += ["pwm_h", "pwm_l", "pwm_dir"]
+    sigs = [getattr(core, w) for w in watched]
+
+    def cycle_now(ctx):
+        now = ctx._engine.now
+        return 0 if "first" not in t_edge or now < t_edge["first"] else (now - t_edge["first"]) // period_fs + 1
+
+    async def monitor(ctx):
+        last = [None] * len(sigs)
+        for i, s in enumerate(sigs):
+            last[i] = ctx.get(s)
+            changes.setdefault(watched[i], []).append((0, last[i]))
+        async for values in ctx.changed(*sigs):
+            c = cycle_now(ctx)
+            for i, v in enumerate(values):
+                if v != last[i]:
+                    last[i] = v
+                    changes[watched[i]].append((c, v))
+
+    async def driver(ctx):
+        bus = core.bus
+        a = [0] * n
+        b = [0] * n
+        x = [0] * n
+        cur = 0
+        for cycle in sorted(actions):
+            if cycle >= end:
+                break
+            if cycle > cur:
+                await ctx.tick().repeat(cycle - cur)
+                t_edge.setdefault("first", ctx._engine.now - (cycle - 1) * period_fs)
+                cur = cycle
+            for act in sorted(actions[cycle], key=lambda e: e[1] != "ack"):
+                kind = act[1]
+                if kind == "ack":
+                    assert ctx.get(bus.ack) == 1
+                    if act[2] == "r":
+                        reads.append((cycle - 1, act[3], ctx.get(bus.dat_r)))
+                    ctx.set(bus.cyc, 0), ctx.set(bus.stb, 0), ctx.set(bus.we, 0)
+                elif kind in ("r", "w"):
+                    _, _, adr, value, sel = act
+                    ctx.set(bus.adr, adr), ctx.set(bus.we, kind == "w"), ctx.set(bus.dat_w, value)
+                    ctx.set(bus.sel, sel), ctx.set(bus.cyc, 1), ctx.set(bus.stb, 1)
+                elif kind == "enc":
+                    _, _, axis, va, vb, vx = act
+                    a[axis], b[axis], x[axis] = va, vb, vx
+                    ctx.set(core.enc_a, sum(v << i for i, v in enumerate(a)))
+                    ctx.set(core.enc_b, sum(v << i for i, v in enumerate(b)))
+                    ctx.set(core.enc_index, sum(v << i for i, v in enumerate(x)))
+                else:
+                    ctx.set(core.estop_n, act[3])
+        if end > cur:
+            await ctx.tick().repeat(end - cur)
+            t_edge.setdefault("first", ctx._engine.now - (end - 1) * period_fs)
+
+    sim = Simulator(core)
+    sim.add_clock(CLK_PERIOD_S)
+    sim.add_testbench(driver)
+    sim.add_testbench(monitor, background=True)
+    sim.run()
+    return reads, changes
+
+
+def run_model(model, stim, end):
+    """The model under the same stimulus: reads in the order they were issued."""
+    events = [(act[0], 0, act) for act in stim.pins] + [(act[0], 1, act) for act in stim.bus]
+    reads = []
+    for cycle, _, act in sorted(events, key=lambda e: (e[0], e[1])):
+        if cycle >= end:
+            break
+        kind = act[1]
+        if kind == "enc":
+            model.set_encoder(act[2], cycle, *act[3:])
+        elif kind == "estop":
+            model.set_estop(cycle, act[3])
+        elif kind == "r":
+            reads.append((cycle, act[2], model.read(cycle, act[2])))
+        else:
+            model.write(cycle, act[2], act[3], act[4])
+    model.advance(end)
+    return reads
+
+
+def dac_records_from_pins(changes, end, j=0):
+    """Frames (sync fall cycle, 24-bit word) and LDAC fall cycles decoded from DAC j's pins."""
+    levels = {k: [(c, v >> j & 1) for c, v in changes["dac_" + k]] for k in ("sclk", "sdin", "sync_n", "ldac_n")}
+
+    def at(kind, cycle):
+        v = None
+        for c, lv in levels[kind]:
+            if c > cycle:
+                break
+            v = lv
+        return v
+
+    frames, ldacs = [], []
+    prev = 1
+    for c, v in levels["sync_n"]:
+        if prev == 1 and v == 0:
+            start = c
+        if prev == 0 and v == 1:
+            falls = [fc for i, (fc, fv) in enumerate(levels["sclk"]) if fv == 0 and start <= fc < c]
+            assert len(falls) == 24, (start, falls)
+            word = 0
+            for fc in falls:
+                word = word << 1 | at("sdin", fc)
+            frames.append((start, word))
+        prev = v
+    prev = 1
+    for c, v in levels["ldac_n"]:
+        if prev == 1 and v == 0:
+            ldacs.append(c)
+        prev = v
+    return frames, ldacs
+
+
+def compare(core, model, stim, end):
+    sim_reads, changes = run_sim(core, stim, end)
+    model_reads = run_model(model, stim, end)
+    assert len(sim_reads) == len(model_reads)
+    by_addr = core.regmap.by_address()
+    for s, m in zip(sim_reads, model_reads):
+        assert s == m, f"read of {by_addr[s[1]].label if s[1] in by_addr else hex(s[1])} in cycle {s[0]}: sim {s[2]:#x}, model {m[2]:#x}"
+    assert changes["drive_enable"] == model.drive_enable_changes
+    assert changes["irq"] == model.irq_changes
+    if core.regmap.has_dac:
+        for j in range(model.n_dacs):
+            frames, ldacs = dac_records_from_pins(changes, end, j)
+            done = [f for f in model.dac_frames if f.dac == j and f.sync_cycle + 48 * 256 < end]
+            assert frames[:len(done)] == [(f.sync_cycle, f.word) for f in done]
+            assert ldacs == [u.ldac_cycle for u in model.dac_updates if u.dac == j and u.ldac_cycle < end]
+    if core.regmap.has_pwm:
+        pins = model.pwm_pins(end)
+        sim_pins = merge_pwm(changes)
+        assert sim_pins == pins
+    return sim_reads, changes
+
+
+def merge_pwm(changes):
+    """(cycle, pwm_h, pwm_l, dir) at every cycle any of the three changes."""
+    cycles = sorted({c for k in ("pwm_h", "pwm_l", "pwm_dir") for c, _ in changes[k]})
+    out, vals = [], {}
+    idx = {k: 0 for k in ("pwm_h", "pwm_l", "pwm_dir")}
+    for c in cycles:
+        for k in idx:
+            lst = changes[k]
+            while idx[k] < len(lst) and lst[idx[k]][0] <= c:
+                vals[k] = lst[idx[k]][1]
+                idx[k] += 1
+        rec = (c, vals["pwm_h"], vals["pwm_l"], vals["pwm_dir"])
+        if not out or out[-1][1:] != rec[1:]:
+            out.append(rec)
+    return out
+
+
+# ------------------------------------------------------------------------------- tests
+
+
+def test_reset_values_and_a_strobe_snapshot_match_the_simulation():
+    core, model = ServoCore(n_axes=3), ServoCoreModel(n_axes=3)
+    st = Stimulus(core.regmap)
+    c = st.sweep(1)
+    st.write(c, "SAMPLE_PERIOD_CYCLES", 200)
+    st.write(c, "CONTROL", 1)
+    for k in range(30):  # axis 1 counts up every 7 clocks
+        st.encoder(300 + 7 * k, 1, *QUAD_UP[(k + 1) % 4])
+    st.sweep(700)
+    compare(core, model, st, 1200)
