@@ -283,11 +283,13 @@ def synth_report(device: str = "ice40-up5k", *, target_mhz: float = 50.0, work_d
                "--freq", str(target_mhz), "--seed", str(seed), "--timing-allow-fail"]
         cmd.append("--pcf-allow-unconstrained" if pnr == "nextpnr-ice40" else "--lpf-allow-unconstrained")
         result = subprocess.run(cmd, cwd=work, capture_output=True, text=True)
+        (work / "nextpnr.log").write_text(result.stderr)
         if result.returncode != 0:
-            last = (result.stderr.strip().splitlines() or ["(no output)"])[-1]
+            errors = [ln for ln in result.stderr.splitlines() if ln.startswith("ERROR")]
+            last = (errors or result.stderr.strip().splitlines() or ["(no output)"])[-1]
             raise SynthesisFailed(f"{pnr} failed: {last}")
         report = json.loads((work / "report.json").read_text())
-        yv = subprocess.run([yosys_exe, "-V"], capture_output=True, text=True).stdout.strip()
+        yv = subprocess.run([yosys_exe, "-V"], capture_output=True, text=True).stdout.strip().split(" (")[0]
     if synth_cmd == "synth_ice40":
         luts = _count_cells(stat, ("SB_LUT4",))
         ffs = _count_cells(stat, ("SB_DFF",))
