@@ -138,21 +138,26 @@ def edge_schedule(c_from: int, c_to: int, t_start: int, cycles: int,
         if isinstance(v, bool) or not isinstance(v, int):
             raise TimeBaseError(f"{name} must be an integer, not {v!r}")
     _check_int("cycles", cycles, 1)
-    guard = decoder_latency_cycles(filter_cycles)
+    return _schedule(c_from, c_to, t_start, cycles, decoder_latency_cycles(filter_cycles),
+                     min_edge_spacing_cycles(filter_cycles), filter_cycles)
+
+
+def _schedule(c_from, c_to, t_start, cycles, guard, least, filter_cycles):
+    """:func:`edge_schedule` without argument checks (the hot path of :meth:`TimeBase.window_edges`)."""
     delta = c_to - c_from
-    n = abs(delta)
+    n = delta if delta > 0 else -delta
     if n == 0:
         return []
     spacing = (cycles - guard) // n
-    least = min_edge_spacing_cycles(filter_cycles)
     if spacing < least:
         most = max(0, (cycles - guard) // least)
         raise EncoderTooFastError(
             f"encoder moves {n} counts in a {cycles}-cycle window, more than the {most} the decoder "
             f"follows with filter_cycles={filter_cycles} (the robot is faster than the encoder interface)")
-    step = 1 if delta > 0 else -1
     states = QUADRATURE_STATES
-    return [(t_start + (i + 1) * spacing, *states[(c_from + (i + 1) * step) % 4]) for i in range(n)]
+    if delta > 0:
+        return [(t_start + i * spacing, *states[(c_from + i) % 4]) for i in range(1, n + 1)]
+    return [(t_start + i * spacing, *states[(c_from - i) % 4]) for i in range(1, n + 1)]
 
 
 def first_strobe_from_irq(first_irq_high_cycle: int) -> int:
@@ -199,7 +204,11 @@ class TimeBase:
         if self.cycles_per_plant_step <= decoder_latency_cycles(self.filter_cycles):
             raise TimeBaseError(f"plant step of {self.cycles_per_plant_step} cycles leaves no time "
                                 f"for the decoder latency of {decoder_latency_cycles(self.filter_cycles)}")
-        object.__setattr__(self, "_ratio", Fraction(self.clk_hz) / Fraction(self.dsp_clock_hz))
+        ratio = Fraction(self.clk_hz) / Fraction(self.dsp_clock_hz)
+        object.__setattr__(self, "_ratio", ratio)
+        # integer form of the ratio for the hot path: ceil(d·num/den) = -(-d·num // den)
+        object.__setattr__(self, "_num", ratio.numerator)
+        object.__setattr__(self, "_den", ratio.denominator)
 
     # -- rates ------------------------------------------------------------------------------
     @property
@@ -228,7 +237,9 @@ class TimeBase:
     # -- boundaries and strobes -------------------------------------------------------------
     def boundary_cycle(self, n: int) -> int:
         """Cycle of plant boundary ``n`` (>= 0)."""
-        return self.t0_cycles + _check_int("n", n, 0) * self.cycles_per_plant_step
+        if n < 0:
+            raise TimeBaseError(f"n must be an integer >= 0, not {n!r}")
+        return self.t0_cycles + n * (self.clk_hz // self.plant_rate_hz)
 
     def strobe_cycle(self, k: int) -> int:
         """Cycle of strobe ``k`` (>= 0; it latches SEQ = k + 1)."""
@@ -247,15 +258,17 @@ class TimeBase:
 
     def window_edges(self, n: int, c_from: int, c_to: int) -> list[tuple[int, int, int]]:
         """:func:`edge_schedule` for plant window ``n`` (``[t_n, t_n+1)``)."""
-        return edge_schedule(c_from, c_to, self.boundary_cycle(n), self.cycles_per_plant_step,
-                             self.filter_cycles)
+        step = self.clk_hz // self.plant_rate_hz
+        f = self.filter_cycles
+        return _schedule(c_from, c_to, self.t0_cycles + n * step, step, 3 + max(f, 1), max(f, 1), f)
 
     # -- DSP time ---------------------------------------------------------------------------
     def dsp_to_fpga_cycle(self, irq_cycle: int, dsp_cycles: int) -> int:
         """FPGA cycle at which an access the DSP starts ``dsp_cycles`` (>= 0) after the interrupt
         request at ``irq_cycle`` is issued: ``irq_cycle + ceil(dsp_cycles·clk_hz/dsp_clock_hz)``."""
-        _check_int("dsp_cycles", dsp_cycles, 0)
-        return irq_cycle + math.ceil(dsp_cycles * self._ratio)
+        if dsp_cycles < 0:
+            raise TimeBaseError(f"dsp_cycles must be an integer >= 0, not {dsp_cycles!r}")
+        return irq_cycle - (-dsp_cycles * self._num // self._den)
 
     def fpga_to_dsp_cycle(self, irq_cycle: int, fpga_cycle: int) -> int:
         """Smallest DSP cycle (after the request at ``irq_cycle``) that maps to ``fpga_cycle`` or
@@ -266,7 +279,7 @@ class TimeBase:
         m = fpga_cycle - irq_cycle
         if m == 0:
             return 0
-        return math.floor((m - 1) / self._ratio) + 1
+        return (m - 1) * self._den // self._num + 1
 
     def dsp_cycles_per_sample(self) -> Fraction:
         """DSP cycles in one strobe period (exact)."""
