@@ -138,13 +138,20 @@ class ServoFirmware:
         self._bus_free = 0        # first FPGA cycle a new Wishbone request may start
         self._period_dsp = float(timebase.dsp_cycles_per_sample())
 
+    @property
+    def busy_until(self) -> int:
+        """FPGA cycle the last routine returned."""
+        return self._busy_until
+
     def _new_bus(self, origin: int) -> Bus:
         return Bus(self.regmap, self.timebase, CycleCounter(self.target), origin, self._bus_free)
 
     def configure(self, start_cycle: int = 0) -> FirmwareProgram:
         """Program run once after reset from ``start_cycle``: rates, apply point, watchdog,
         glitch filters, then CONTROL.enable (the first strobe follows; t0 is observed from the
-        irq pin, timebase rule 2). Returns the FPGA cycle it finished."""
+        irq pin, timebase rule 2). Returns the FPGA cycle of the CONTROL write request (the
+        enable is in force from the next cycle; the routine itself returns later, see
+        ``busy_until``)."""
         bus = self._new_bus(start_cycle)
         tb = self.timebase
         yield bus.write("SAMPLE_PERIOD_CYCLES", tb.sample_period_cycles)
@@ -152,10 +159,11 @@ class ServoFirmware:
         yield bus.write("WATCHDOG_STROBES", self.watchdog_strobes)
         for i in range(self.regmap.n_axes):
             yield bus.write("FILTER_CYCLES", tb.filter_cycles, axis=i)
-        yield bus.write("CONTROL", bus.pack("CONTROL", enable=1))
+        enable = bus.write("CONTROL", bus.pack("CONTROL", enable=1))
+        yield enable
         self._bus_free = bus.bus_free_cycle
         self._busy_until = bus.fpga_cycle
-        return bus.fpga_cycle
+        return enable.fpga_cycle
 
     def interrupt(self, k: int) -> FirmwareProgram:
         """The control interrupt of strobe ``k`` (0-based; see the module docstring). Returns an

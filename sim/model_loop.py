@@ -228,8 +228,8 @@ def run_model_with(exp: Experiment, controller: str, params: RobotParams, *, fpg
 
     # Configuration, then t0 from the irq pin (rule 2).
     from deltaservo.firmware_model.bus import drive
-    done = drive(fw.configure(start_cycle=0), access)
-    t0 = first_strobe_from_irq(fpga.first_irq_high_cycle(done))
+    enable_cycle = drive(fw.configure(start_cycle=0), access)
+    t0 = first_strobe_from_irq(fpga.first_irq_high_cycle(enable_cycle + 1))
     tb = tb.with_t0(t0)
     fw.timebase = tb
 
