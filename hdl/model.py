@@ -335,6 +335,7 @@ class ServoCoreModel:
         self.n_dacs = -(-n // DAC_CHANNELS) if rm.has_dac else 0
         self._dac_ch = [min(DAC_CHANNELS, n - j * DAC_CHANNELS) for j in range(self.n_dacs)]
         self._dac_owed = [0] * self.n_dacs
+        self._dac_start = [0] * self.n_dacs
         h0 = self._sclk_div + 1
         self._dac_idle = [1 + 2 * HALF_PERIODS_PER_FRAME * h0] * self.n_dacs
         self.dac_updates: list[DacUpdate] = []
@@ -588,6 +589,8 @@ class ServoCoreModel:
         if bool(safe) != bool(self._safe_d):
             return t
         for j, owed in enumerate(self._dac_owed):
+            if self._dac_start[j]:
+                return t
             if owed:
                 s = self._dac_idle[j]
                 if s <= t:
@@ -719,23 +722,25 @@ class ServoCoreModel:
         safe_rise = safe and not self._safe_d
         self._safe_d = int(safe)
 
-        # DAC update requests
+        # DAC update requests: owed after an apply or the start of the safe state; a registered
+        # start one clock after owed meets an idle DAC, served with the codes of its own cycle
         for j in range(self.n_dacs):
-            start = self._dac_owed[j] and t >= self._dac_idle[j]
+            start = self._dac_start[j]
+            if start:
+                lo = j * DAC_CHANNELS
+                self._dac_serve(j, t, (0,) * self._dac_ch[j] if safe else active_old[lo:lo + self._dac_ch[j]])
+            self._dac_start[j] = 0
+            if self._dac_owed[j] and t >= self._dac_idle[j] and not start:
+                self._dac_start[j], self._dac_owed[j] = 1, 0
             if applied or safe_rise:
                 self._dac_owed[j] = 1
-            elif start:
-                self._dac_owed[j] = 0
-            if start:
-                self._dac_start(j, t, (0,) * self._dac_ch[j] if safe else
-                                active_old[j * DAC_CHANNELS:j * DAC_CHANNELS + self._dac_ch[j]])
 
         self._ph = ph_n
         self.t = t + 1
         self._update_estop()
         self._log_safe()
 
-    def _dac_start(self, j, t, codes):
+    def _dac_serve(self, j, t, codes):
         h = self._sclk_div + 1
         frame = HALF_PERIODS_PER_FRAME * h
         for k, code in enumerate(codes):
@@ -817,7 +822,7 @@ class ServoCoreModel:
             hw = lw = dw = 0
             for i in range(n):
                 h = r <= ld.compares[i]
-                dt_next = dead + 1 if h != h_prev[i] else max(dt[i] - 1, 0)
+                dt_next = dead if h != h_prev[i] else max(dt[i] - 1, 0)
                 h_prev[i], dt[i] = h, dt_next
                 quiet = dt_next == 0
                 if mode:

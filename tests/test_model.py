@@ -71,7 +71,6 @@ def run_sim(core, stim, end):
     """Amaranth simulation: (reads, pin change records) for cycles 0 .. end - 1."""
     reads = []
     changes = {}
-    t_edge = {}
     period_fs = round(CLK_PERIOD_S * 1e15)
     actions = {}
     for act in stim.pins:
@@ -88,20 +87,21 @@ def run_sim(core, stim, end):
     sigs = [getattr(core, w) for w in watched]
 
     def cycle_now(ctx):
+        # add_clock puts the first rising edge half a period in; edge k ends cycle k - 1
         now = ctx._engine.now
-        return 0 if "first" not in t_edge or now < t_edge["first"] else (now - t_edge["first"]) // period_fs + 1
+        return 0 if now < period_fs // 2 else (now - period_fs // 2) // period_fs + 1
 
-    async def monitor(ctx):
-        last = [None] * len(sigs)
-        for i, s in enumerate(sigs):
-            last[i] = ctx.get(s)
-            changes.setdefault(watched[i], []).append((0, last[i]))
-        async for values in ctx.changed(*sigs):
-            c = cycle_now(ctx)
-            for i, v in enumerate(values):
-                if v != last[i]:
-                    last[i] = v
-                    changes[watched[i]].append((c, v))
+    def monitor(name, sig):
+        async def mon(ctx):
+            rec = changes.setdefault(name, [(0, ctx.get(sig))])
+            async for (v,) in ctx.changed(sig):
+                c = cycle_now(ctx)
+                if rec[-1][0] == c:  # a second change in the same clock: keep the settled value
+                    rec.pop()
+                    if rec and rec[-1][1] == v:
+                        continue
+                rec.append((c, v))
+        return mon
 
     async def driver(ctx):
         bus = core.bus
@@ -114,7 +114,6 @@ def run_sim(core, stim, end):
                 break
             if cycle > cur:
                 await ctx.tick().repeat(cycle - cur)
-                t_edge.setdefault("first", ctx._engine.now - (cycle - 1) * period_fs)
                 cur = cycle
             for act in sorted(actions[cycle], key=lambda e: e[1] != "ack"):
                 kind = act[1]
@@ -137,12 +136,12 @@ def run_sim(core, stim, end):
                     ctx.set(core.estop_n, act[3])
         if end > cur:
             await ctx.tick().repeat(end - cur)
-            t_edge.setdefault("first", ctx._engine.now - (end - 1) * period_fs)
 
     sim = Simulator(core)
     sim.add_clock(CLK_PERIOD_S)
     sim.add_testbench(driver)
-    sim.add_testbench(monitor, background=True)
+    for name, sig in zip(watched, sigs):
+        sim.add_testbench(monitor(name, sig), background=True)
     sim.run()
     return reads, changes
 
@@ -252,3 +251,121 @@ def test_reset_values_and_a_strobe_snapshot_match_the_simulation():
         st.encoder(300 + 7 * k, 1, *QUAD_UP[(k + 1) % 4])
     st.sweep(700)
     compare(core, model, st, 1200)
+
+
+def encoder_stream(st, rng, axis, start, end, filter_cycles):
+    """Random walk at up to the fastest rate the filter passes (edges n = max(filter, 1) apart),
+    with glitches (levels held 1 .. n - 1 clocks), illegal double changes and index pulses of
+    both accepted and rejected widths."""
+    n = max(filter_cycles, 1)
+    phase, t, up, index = 0, start, True, 0
+    while True:
+        r = rng.random()
+        t += rng.randint(n, 3 * n + 4) if r < 0.8 else rng.randint(n, 200)
+        if t >= end:
+            return
+        if rng.random() < 0.15:
+            up = not up
+        kind = rng.random()
+        if kind < 0.06 and n > 1:  # glitch on A or B: out and back before the filter accepts
+            a, b = QUAD_UP[phase]
+            width = rng.randint(1, n - 1)
+            if rng.random() < 0.5:
+                st.encoder(t, axis, 1 - a, b, index)
+            else:
+                st.encoder(t, axis, a, 1 - b, index)
+            t += width
+            st.encoder(t, axis, a, b, index)
+            continue
+        if kind < 0.09:  # both phases at once: illegal
+            phase = (phase + 2) % 4
+        elif kind < 0.14:  # index pin toggles (pulses of random width)
+            index ^= 1
+        else:
+            phase = (phase + (1 if up else -1)) % 4
+        st.encoder(t, axis, *QUAD_UP[phase], index)
+
+
+def random_traffic(st, rng, n_axes, end, period):
+    """Firmware-like bus traffic once per sample period at random phases, plus bad accesses,
+    config changes, irq acks, commits (some late, some skipped), clears and index arms."""
+    rm = st.rm
+    free = [a for a in range(1 << rm.addr_width) if a not in rm.by_address()]
+    ro = [p for p in rm.registers if p.register.access is Access.RO]
+    c = st.write(1, "SAMPLE_PERIOD_CYCLES", period)
+    c = st.write(c, "APPLY_DELAY_CYCLES", rng.choice([0, rng.randint(1, period // 2), period - 3]))
+    c = st.write(c, "WATCHDOG_STROBES", rng.choice([0, 3, 4]))
+    if rm.has_dac:
+        c = st.write(c, "DAC_SCLK_DIV", rng.randint(0, 1))
+    if rm.has_pwm:
+        c = st.write(c, "PWM_TOP_CYCLES", rng.randint(60, 140))
+        c = st.write(c, "PWM_CONFIG", rng.randint(0, 1) | rng.randint(0, 4) << 8)
+    c = st.write(c, "CONTROL", 1)
+    while c < end - 200:
+        c += rng.randint(period // 3, period)
+        if rng.random() < 0.5:
+            c = st.sweep(c)
+        else:
+            for name in ("SEQ", "STATUS", "APPLIED_SEQ"):
+                c = st.read(c, name) + 2
+            for axis in range(n_axes):
+                c = st.read(c, "POSITION", axis) + 2
+        for axis in range(n_axes):
+            if rng.random() < 0.9:
+                sel = 0xF if rng.random() < 0.85 else rng.randint(0, 15)
+                c = st.write(c, "COMMAND", rng.randint(-32768, 32767), axis, sel=sel) + 2
+        fields = [f for f, p in (("irq_ack", 0.8), ("commit", 0.8), ("clear_faults", 0.15),
+                                 ("clear_enc_errors", 0.08)) if rng.random() < p]
+        arm = rng.randint(0, (1 << n_axes) - 1) if rng.random() < 0.15 else 0
+        c = st.pulse(c + rng.randint(0, 40), *fields, index_arm=arm) + 2
+        x = rng.random()
+        if x < 0.05:
+            c = st.read(c, addr=rng.choice(free)) + 2
+        elif x < 0.10:
+            c = st.write(c, None, rng.getrandbits(32), addr=rng.choice(free)) + 2
+        elif x < 0.15:
+            c = st.write(c, None, rng.getrandbits(32), addr=rng.choice(ro).address) + 2
+        elif x < 0.20:
+            c = st.write(c, "BUS_ERROR", rng.randint(0, 7)) + 2
+        elif x < 0.24:
+            c = st.write(c, "APPLY_DELAY_CYCLES", rng.choice([0, rng.randint(1, period - 10)])) + 2
+        elif x < 0.27:
+            c = st.write(c, "SAMPLE_PERIOD_CYCLES", rng.randint(period - 100, period + 100)) + 2
+        elif x < 0.30:
+            c = st.write(c, "WATCHDOG_STROBES", rng.choice([0, 1, 2, 5])) + 2
+        elif x < 0.33:
+            c = st.write(c, "FILTER_CYCLES", rng.randint(0, 6), rng.randrange(n_axes)) + 2
+        elif x < 0.35:
+            c = st.write(c, "CONTROL", 0)
+            c = st.write(c + rng.randint(0, 300), "CONTROL", 1) + 2
+        elif x < 0.38 and rm.has_pwm:
+            c = st.write(c, "PWM_TOP_CYCLES", rng.choice([0, rng.randint(30, 150)])) + 2
+        elif x < 0.41 and rm.has_pwm:
+            c = st.write(c, "PWM_CONFIG", rng.randint(0, 1) | rng.randint(0, 6) << 8) + 2
+        elif x < 0.43 and rm.has_dac:
+            c = st.write(c, "DAC_SCLK_DIV", rng.randint(0, 2)) + 2
+
+
+def random_stimulus(core, seed, end, period):
+    rng = random.Random(seed)
+    st = Stimulus(core.regmap)
+    n = core.n_axes
+    for axis in range(n):
+        a, b = QUAD_UP[rng.randrange(4)]
+        st.encoder(0, axis, a, b, rng.randint(0, 1))
+    for axis in range(n):
+        # the default filter (3) holds until the traffic changes it; streams use 1..3 clocks
+        encoder_stream(st, rng, axis, rng.randint(1, 50), end, rng.randint(1, 3))
+    for _ in range(rng.randint(0, 2)):
+        t0 = rng.randint(100, end - 100)
+        st.estop(t0, 0)
+        st.estop(t0 + rng.choice([1, 2, 5, rng.randint(10, 2000)]), 1)
+    random_traffic(st, rng, n, end, period)
+    return st
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_seeded_random_stimulus_gives_identical_reads_and_pins(seed):
+    core, model = ServoCore(n_axes=3), ServoCoreModel(n_axes=3)
+    st = random_stimulus(core, seed, 14000, period=random.Random(seed).randint(400, 800))
+    compare(core, model, st, 14000)
