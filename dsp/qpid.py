@@ -1,0 +1,361 @@
+"""Bit-true fixed-point PID, one joint: every option of :mod:`deltaservo.dsp.pid`, step for step.
+
+Counts domain in, per-unit of the DAC full scale FS out (formats in
+:mod:`deltaservo.dsp.formats`). With e = θd - θ [counts] and the rate r [counts/sample]
+(θ̇d·h - Δθ for ``derivative_on="measurement"``, e(k) - e(k-1) for ``"error"``, 0 on the first
+sample):
+
+    d   = kd·r                       or, filtered, d = d_prev + λ·(kd·r - d_prev)   (λ = h/(Tf+h))
+    v   = kp·e - kp_ref·θd + kff_vel·θ̇d·h + kff_acc·θ̈d·h² + I + d     (one exact sum, one cast)
+    u_v = clamp(v, ±u_limit)          command = round(u_v) in cmd_fmt, saturated
+    inc = ki·e
+    I  += inc                          ("none"; "clamp": unless v is beyond the limit and inc
+                                        pushes further; "back_calculation": I += inc + kt·(u_v - v))
+
+Coefficients (all divisions precomputed): kp = kp/(cpr·FS), kp_ref = kp·(1-β)/(cpr·FS) (β = 1
+drops that term), ki = h·ki/(cpr·FS), kd = kd/(h·cpr·FS), kff_vel = kff_vel/(h·cpr·FS),
+kff_acc = kff_acc/(h²·cpr·FS), λ, kt = h/Tt. θd in the kp_ref term is the reference position read
+as a signed 32-bit count (β < 1 needs absolute positions; a wrapped counter would jump).
+
+Rounding and overflow: floor everywhere except the command (half-up, saturated); the pu-domain
+sums v, d, I and the anti-windup difference saturate to PU_ACC (a wrap would flip the sign of the
+command or of the integral); Δθ and e wrap by design (wrap-safe differences).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, NamedTuple
+
+from deltaservo.dsp import fixed as fx
+from deltaservo.dsp import formats as F
+from deltaservo.dsp.pid import PidParams
+from deltaservo.dsp.target import CycleCounter, Target
+
+__all__ = [
+    "QPidCoeffs",
+    "QPidState",
+    "coefficients",
+    "initial_state",
+    "reference",
+    "step",
+    "instrumented",
+    "step_ops",
+    "step_cycles",
+    "EXPECTED_OVERFLOW_SITES",
+]
+
+#: sites where an overflow event is the design, not a fault (probe name suffixes)
+EXPECTED_OVERFLOW_SITES = ("dpos", "e", "u_v", "command")
+
+_CA, _PU = F.COUNTS_ACC, F.PU_ACC
+
+
+class QPidState(NamedTuple):
+    """State between samples, raw ints: pos_prev θ(k-1) (POSITION); e_prev e(k-1) (POS_ERROR);
+    integral I (PU_ACC, reset 0); derivative d(k-1) (PU_ACC, reset 0); primed (False at reset)."""
+
+    pos_prev: int
+    e_prev: int
+    integral: int
+    derivative: int
+    primed: bool
+
+
+@dataclass(frozen=True)
+class QPidCoeffs:
+    """Quantised PID coefficients of one joint (``coefficients``: name -> Coefficient, only those
+    the options use) and the step generated for them. ``limit_raw``: u_limit in PU_ACC."""
+
+    params: PidParams
+    counts_per_rad: float
+    cmd_fmt: fx.QFormat
+    full_scale_v: float
+    coefficients: tuple[fx.Coefficient, ...]
+    raw: dict = field(compare=False)
+    limit_raw: int
+    step_fn: Callable = field(repr=False, compare=False)
+
+    def coefficient(self, name: str) -> fx.Coefficient:
+        for c in self.coefficients:
+            if c.name == name:
+                return c
+        raise KeyError(name)
+
+    @property
+    def filtered(self) -> bool:
+        return self.params.derivative_filter_s > 0.0
+
+    @property
+    def weighted(self) -> bool:
+        return self.params.setpoint_weight != 1.0
+
+
+def coefficients(params: PidParams, counts_per_rad: float, cmd_fmt: fx.QFormat,
+                 full_scale_v: float) -> QPidCoeffs:
+    """Quantise a PID design for the DSP (half-up; one-line error for a value out of range).
+
+    counts_per_rad > 0; cmd_fmt: signed command format (hdl.formats: SQ1.15); full_scale_v > 0 V.
+    """
+    if not isinstance(params, PidParams):
+        raise F.QFormatError(f"params must be a PidParams, not {params!r}")
+    if isinstance(counts_per_rad, bool) or not isinstance(counts_per_rad, (int, float)) \
+            or not 0 < counts_per_rad < float("inf"):
+        raise F.QFormatError(f"counts_per_rad must be > 0, not {counts_per_rad!r}")
+    F.check_command_format(cmd_fmt, full_scale_v)
+    p, cpr, fs, h = params, float(counts_per_rad), float(full_scale_v), params.h_s
+    want = [("kp", p.kp_v_rad / (cpr * fs), F.COEF_KP),
+            ("ki", h * p.ki_v_rad_s / (cpr * fs), F.COEF_KI),
+            ("kd", p.kd_v_s_rad / (h * cpr * fs), F.COEF_KD),
+            ("kff_vel", p.kff_vel_v_s_rad / (h * cpr * fs), F.COEF_KFF_VEL),
+            ("kff_acc", p.kff_acc_v_s2_rad / (h * h * cpr * fs), F.COEF_KFF_ACC),
+            ("u_limit", p.u_limit_v / fs, F.COEF_LIMIT)]
+    if p.setpoint_weight != 1.0:
+        want.append(("kp_ref", p.kp_v_rad * (1.0 - p.setpoint_weight) / (cpr * fs), F.COEF_KP))
+    if p.derivative_filter_s > 0.0:
+        want.append(("d_filter", h / (p.derivative_filter_s + h), F.COEF_FRACTION))
+    if p.anti_windup == "back_calculation":
+        want.append(("kt", h / p.effective_tracking_time_s, F.COEF_FRACTION))
+    coefs = tuple(fx.quantize_coefficient(n, v, fmt) for n, v, fmt in want)
+    raw = {c.name: c.raw for c in coefs}
+    limit_raw = raw["u_limit"] << (_PU.frac_bits - F.COEF_LIMIT.frac_bits)
+    fn = _generate(p, raw, limit_raw, cmd_fmt)
+    return QPidCoeffs(p, cpr, cmd_fmt, fs, coefs, raw, limit_raw, fn)
+
+
+def initial_state(coeffs: QPidCoeffs, counts0: int) -> QPidState:
+    """Reset state at rest at ``counts0`` (int32): I = 0, d = 0, unprimed."""
+    return QPidState(fx.wrap(int(counts0), F.POSITION), 0, 0, 0, False)
+
+
+def reference(coeffs: QPidCoeffs, theta_rad: float, omega_rad_s: float = 0.0,
+              alpha_rad_s2: float = 0.0) -> F.QReference:
+    """Host-side quantised reference (see :func:`deltaservo.dsp.formats.quantize_reference`)."""
+    return F.quantize_reference(theta_rad, omega_rad_s, alpha_rad_s2, coeffs.counts_per_rad,
+                                coeffs.params.h_s)
+
+
+def step(coeffs: QPidCoeffs, state: QPidState, counts: int, ref: F.QReference
+         ) -> tuple[QPidState, int]:
+    """One sample -> (new state, command raw in ``coeffs.cmd_fmt``)."""
+    return coeffs.step_fn(state, counts, ref)
+
+
+def _sat(var: str, indent: str = "    ") -> str:
+    return (f"{indent}if {var} > {_PU.max_raw}:\n{indent}    {var} = {_PU.max_raw}\n"
+            f"{indent}elif {var} < {_PU.min_raw}:\n{indent}    {var} = {_PU.min_raw}\n")
+
+
+def _generate(p: PidParams, raw: dict, lim: int, cmd_fmt: fx.QFormat) -> Callable:
+    ew = F.POS_ERROR.word_bits
+    # v's exact sum is taken at kp·e's fraction bits (the finest); every other term is aligned.
+    fv = F.COEF_KP.frac_bits + F.POS_ERROR.frac_bits
+    kd_shift = F.COEF_KD.frac_bits + _CA.frac_bits - _PU.frac_bits
+    cs = _PU.frac_bits - cmd_fmt.frac_bits
+    L = [
+        "def pid_step(state, counts, ref, _S=QPidState):",
+        "    prev, ep, integ, dprev, primed = state",
+        "    pos, vel, acc = ref",
+        f"    e = pos - (counts << {F.POS_ERROR.frac_bits})",
+        f"    if e > {(1 << (ew - 1)) - 1} or e < {-(1 << (ew - 1))}:",
+        f"        e = ((e + {1 << (ew - 1)}) & {(1 << ew) - 1}) - {1 << (ew - 1)}",
+    ]
+    if p.derivative_on == "measurement":
+        L += ["    dp = counts - prev",
+              "    if dp > 2147483647 or dp < -2147483648:",
+              "        dp = ((dp + 2147483648) & 4294967295) - 2147483648",
+              f"    r = (vel << {_CA.frac_bits - F.REF_VELOCITY.frac_bits}) - (dp << {_CA.frac_bits})"]
+    else:
+        L += ["    r = e - ep if primed else 0"]
+    L += [f"    d = ({raw['kd']} * r) >> {kd_shift}"]
+    L += _sat("d").rstrip("\n").split("\n")
+    if p.derivative_filter_s > 0.0:
+        fl = F.COEF_FRACTION.frac_bits
+        L += ["    dd = d - dprev"] + _sat("dd").rstrip("\n").split("\n")
+        L += [f"    d = dprev + (({raw['d_filter']} * dd) >> {fl})"] + _sat("d").rstrip("\n").split("\n")
+    terms = [f"{raw['kp']} * e"]
+    if p.setpoint_weight != 1.0:
+        # θd as a signed 32-bit count with its fraction: the 56-bit reference word itself.
+        terms.append(f"- {raw['kp_ref']} * pos")
+    if raw["kff_vel"]:
+        terms.append(f"+ (({raw['kff_vel']} * vel) << "
+                     f"{fv - F.COEF_KFF_VEL.frac_bits - F.REF_VELOCITY.frac_bits})")
+    if raw["kff_acc"]:
+        terms.append(f"+ (({raw['kff_acc']} * acc) << "
+                     f"{fv - F.COEF_KFF_ACC.frac_bits - F.REF_ACCELERATION.frac_bits})")
+    terms.append(f"+ ((integ + d) << {fv - _PU.frac_bits})")
+    L += [f"    v = ({' '.join(terms)}) >> {fv - _PU.frac_bits}"] + _sat("v").rstrip("\n").split("\n")
+    L += [f"    uv = {lim} if v > {lim} else ({-lim} if v < {-lim} else v)",
+          f"    cmd = (uv + {1 << (cs - 1)}) >> {cs}",
+          f"    if cmd > {cmd_fmt.max_raw}:", f"        cmd = {cmd_fmt.max_raw}",
+          f"    elif cmd < {cmd_fmt.min_raw}:", f"        cmd = {cmd_fmt.min_raw}"]
+    ki_shift = F.COEF_KI.frac_bits + F.POS_ERROR.frac_bits - _PU.frac_bits
+    inc = f"(({raw['ki']} * e) >> {ki_shift})"
+    if raw["ki"] == 0:
+        pass  # no integral action: I stays 0 (the float adds exact zeros)
+    elif p.anti_windup == "none":
+        L += [f"    integ += {inc}"] + _sat("integ").rstrip("\n").split("\n")
+    elif p.anti_windup == "clamp":
+        L += [f"    inc = {inc}",
+              f"    if not ((v > {lim} and inc > 0) or (v < {-lim} and inc < 0)):",
+              "        integ += inc"] + _sat("integ", "        ").rstrip("\n").split("\n")
+    else:
+        kt_shift = F.COEF_FRACTION.frac_bits
+        L += ["    w = uv - v"] + _sat("w").rstrip("\n").split("\n")
+        L += [f"    integ += {inc} + (({raw['kt']} * w) >> {kt_shift})"]
+        L += _sat("integ").rstrip("\n").split("\n")
+    L += ["    return _S(counts, e, integ, d, True), cmd"]
+    src = "\n".join(L) + "\n"
+    env: dict = {"QPidState": QPidState, "__builtins__": {}}
+    exec(compile(src, "<qpid step>", "exec"), env)  # noqa: S102 (source built from ints only)
+    fn = env["pid_step"]
+    fn.source = src
+    return fn
+
+
+# --- instrumented variant and cycle cost ----------------------------------------------------------
+
+def instrumented(coeffs: QPidCoeffs, instrument: fx.Instrument | None = None,
+                 counter: CycleCounter | None = None, prefix: str = "pid") -> Callable:
+    """The same step from :mod:`~deltaservo.dsp.fixed`'s compiled sites with a probe per site
+    (``<prefix>.<site>``) and, when given, per-op charges on ``counter``. Bit-identical to
+    :func:`step`. Returns ``f(state, counts, ref)``."""
+    inst = instrument if instrument is not None else fx.Instrument()
+    P = lambda n: inst.probe(f"{prefix}.{n}")  # noqa: E731
+    C, p, raw, lim = counter, coeffs.params, coeffs.raw, coeffs.limit_raw
+    sat = fx.SATURATE
+    meas = p.derivative_on == "measurement"
+    e_op = fx.sub_op(F.REF_POSITION, F.POSITION, F.POS_ERROR, probe=P("e"), counter=C)
+    dp_op = fx.sub_op(F.POSITION, F.POSITION, F.DPOS, probe=P("dpos"), counter=C)
+    r_op = (fx.sub_op(F.REF_VELOCITY, F.DPOS, _CA, probe=P("rate"), counter=C) if meas else
+            fx.sub_op(F.POS_ERROR, F.POS_ERROR, _CA, probe=P("rate"), counter=C))
+    d_op = fx.mul_op(F.COEF_KD, _CA, _PU, overflow=sat, probe=P("d_raw"), counter=C)
+    dd_op = fx.sub_op(_PU, _PU, _PU, overflow=sat, probe=P("d-d_prev"), counter=C)
+    df_op = fx.mac_op([(F.COEF_FRACTION, _PU)], _PU, overflow=sat, addends=[_PU], probe=P("d"),
+                      counter=C)
+    prods = [(F.COEF_KP, F.POS_ERROR)]
+    if coeffs.weighted:
+        prods.append((F.COEF_KP, F.REF_POSITION))
+    use_fv, use_fa = bool(raw["kff_vel"]), bool(raw["kff_acc"])
+    if use_fv:
+        prods.append((F.COEF_KFF_VEL, F.REF_VELOCITY))
+    if use_fa:
+        prods.append((F.COEF_KFF_ACC, F.REF_ACCELERATION))
+    v_op = fx.mac_op(prods, _PU, overflow=sat, addends=[_PU, _PU], probe=P("v"), counter=C)
+    cmd_op = fx.cast_op(_PU, coeffs.cmd_fmt, fx.HALF_UP, sat, probe=P("command"), counter=C)
+    inc_op = fx.mul_op(F.COEF_KI, F.POS_ERROR, _PU, probe=P("inc"), counter=C)
+    i_op = fx.add_op(_PU, _PU, _PU, overflow=sat, probe=P("I"), counter=C)
+    w_op = fx.sub_op(_PU, _PU, _PU, overflow=sat, probe=P("aw"), counter=C)
+    ib_op = fx.mac_op([(F.COEF_FRACTION, _PU)], _PU, overflow=sat, addends=[_PU, _PU],
+                      probe=P("I"), counter=C)
+    p_uv = P("u_v")
+    aw, has_i = p.anti_windup, raw["ki"] != 0
+    moves = _moves(coeffs)
+    kp, kd, ki = raw["kp"], raw["kd"], raw["ki"]
+    kpr, kfv, kfa = raw.get("kp_ref", 0), raw["kff_vel"], raw["kff_acc"]
+    lam, kt = raw.get("d_filter", 0), raw.get("kt", 0)
+
+    def pid_step_instrumented(state, counts, ref):
+        prev, ep, integ, dprev, primed = state
+        pos, vel, acc = ref
+        if C is not None:
+            C.charge("load", moves["load"])
+            C.charge("store", moves["store"])
+            if moves["branch"]:
+                C.charge("branch", moves["branch"])
+        e = e_op(pos, counts)
+        if meas:
+            r = r_op(vel, dp_op(counts, prev))
+        else:
+            r = r_op(e, ep) if primed else 0
+        d = d_op(kd, r)
+        if coeffs.filtered:
+            d = df_op(lam, dd_op(d, dprev), dprev)
+        args = [kp, e]
+        if coeffs.weighted:
+            args += [-kpr, pos]
+        if use_fv:
+            args += [kfv, vel]
+        if use_fa:
+            args += [kfa, acc]
+        v = v_op(*args, integ, d)
+        p_uv.record(v, _PU)
+        uv = fx.iq_sat(v, lim, -lim)
+        if uv != v:
+            p_uv.saturations += 1
+        if C is not None:
+            C.charge("sat")
+        cmd = cmd_op(uv)
+        if has_i:
+            inc = inc_op(ki, e)
+            if aw == "none":
+                integ = i_op(integ, inc)
+            elif aw == "clamp":
+                if C is not None:
+                    C.charge("branch")
+                if not ((v > lim and inc > 0) or (v < -lim and inc < 0)):
+                    integ = i_op(integ, inc)
+            else:
+                integ = ib_op(kt, w_op(uv, v), integ, inc)
+        return QPidState(counts, e, integ, d, True), cmd
+
+    return pid_step_instrumented
+
+
+def _moves(coeffs: QPidCoeffs) -> dict[str, int]:
+    # 32-bit words: state (pos 1, e 2, I 2, d 2, primed 1), reference (2 + 1 + 1), the
+    # coefficients in use; stores: the state. Branch: the primed test of the error derivative.
+    return {"load": 8 + 4 + len(coeffs.coefficients), "store": 8,
+            "branch": 0 if coeffs.params.derivative_on == "measurement" else 1}
+
+
+def step_ops(coeffs: QPidCoeffs, primed: bool = True, integrating: bool = True) -> dict[str, int]:
+    """Operation census of one step, listed by hand (a test checks it against the compiled
+    sites' charges): sub e; measurement D: subs Δθ and rate (+ align shift), error D: sub rate
+    (primed); mul_sat kd·r; filter: sub_sat, mac (mul, add, shift, sat); v: mac of the
+    products in use plus I and d (adds, shift, sat); clamp (sat); command (round, sat); integral:
+    mul ki·e, then add_sat ("none"; "clamp" adds a branch and skips the add when
+    ``integrating`` is False) or sub_sat + mac (mul, 2 adds, shift, sat) for back-calculation."""
+    p, raw = coeffs.params, coeffs.raw
+    ops: dict[str, int] = {"sub": 1, "mul_sat": 1, "shift": 0, "sat": 1 + 1 + 1, "round": 1,
+                           "mul": 0, "add": 0}
+    if p.derivative_on == "measurement":
+        ops["sub"] += 2
+        ops["shift"] += 1
+    elif primed:
+        ops["sub"] += 1
+    if coeffs.filtered:
+        ops["sub"] += 1
+        ops["mul"] += 1
+        ops["add"] += 1
+        ops["shift"] += 1
+        ops["sat"] += 2
+    n_prod = 1 + coeffs.weighted + bool(raw["kff_vel"]) + bool(raw["kff_acc"])
+    ops["mul"] += n_prod
+    ops["add"] += n_prod + 1
+    ops["shift"] += 1
+    if raw["ki"]:
+        ops["mul"] += 1
+        if p.anti_windup == "none":
+            ops["add"] += 1
+            ops["sat"] += 1
+        elif p.anti_windup == "clamp":
+            ops["branch"] = 1
+            if integrating:
+                ops["add"] += 1
+                ops["sat"] += 1
+        else:
+            ops["sub"] += 1
+            ops["mul"] += 1
+            ops["add"] += 2
+            ops["shift"] += 1
+            ops["sat"] += 2
+    for k, v in _moves(coeffs).items():
+        ops[k] = ops.get(k, 0) + v
+    return {k: v for k, v in ops.items() if v}
+
+
+def step_cycles(target: Target, coeffs: QPidCoeffs, primed: bool = True,
+                integrating: bool = True) -> int:
+    """DSP cycles of one joint's step on ``target`` from :func:`step_ops`."""
+    return sum(target.cost(op) * n for op, n in step_ops(coeffs, primed, integrating).items())
