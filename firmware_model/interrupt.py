@@ -88,11 +88,13 @@ class IsrResult:
 
 @dataclass
 class AxisController:
-    """One axis: the controller ``module`` (fixed-point API), its ``coeffs`` and ``state``."""
+    """One axis: the controller ``module`` (fixed-point API), its ``coeffs`` and ``state``;
+    ``step_cycles`` the DSP cycles of one step (None: ``module.step_cycles(target)``)."""
 
     module: Any
     coeffs: Any
     state: Any
+    step_cycles: int | None = None
 
 
 def _signed(word: int, bits: int) -> int:
@@ -133,7 +135,8 @@ class ServoFirmware:
         self.apply_delay_cycles = apply_delay_cycles
         self.watchdog_strobes = watchdog_strobes
         self.strict = strict
-        self.step_cycles = [c.module.step_cycles(target) for c in controllers]
+        self.step_cycles = [c.step_cycles if c.step_cycles is not None else c.module.step_cycles(target)
+                            for c in controllers]
         self._busy_until = 0      # FPGA cycle the previous routine returned
         self._bus_free = 0        # first FPGA cycle a new Wishbone request may start
         self._period_dsp = float(timebase.dsp_cycles_per_sample())

@@ -89,8 +89,16 @@ def _q_module(law):
                          f"(parameters {type(law.params).__name__})")
 
 
+def _step_cycles(mod, law, coeffs, target):
+    if mod.__name__.endswith("qmdds"):
+        return mod.step_cycles(target, anti_windup=law.params.anti_windup)
+    if mod.__name__.endswith("qpid"):
+        return mod.step_cycles(target, coeffs)
+    return mod.step_cycles(target)
+
+
 def build_axis_controllers(controller: str, exp: Experiment, params: RobotParams, counts0,
-                           modules=None):
+                           modules=None, target: Target = C28X_150MHZ):
     """Fixed-point laws per axis for ``controller`` (a name of :data:`controllers.CONTROLLERS`)
     and the module that quantises references. ``modules``: optional list of per-axis modules
     replacing the qmdds/qpid choice (tests inject fakes)."""
@@ -104,7 +112,8 @@ def build_axis_controllers(controller: str, exp: Experiment, params: RobotParams
     for j, law in enumerate(laws):
         mod = modules[j] if modules is not None else _q_module(law)
         coeffs = mod.coefficients(law.params, params.counts_per_rad, cmd_fmt, COMMAND_FULL_SCALE_V)
-        axes.append(AxisController(mod, coeffs, mod.initial_state(coeffs, counts0[j])))
+        axes.append(AxisController(mod, coeffs, mod.initial_state(coeffs, counts0[j]),
+                                   _step_cycles(mod, law, coeffs, target)))
     return axes, ref
 
 
@@ -212,7 +221,7 @@ def run_model_with(exp: Experiment, controller: str, params: RobotParams, *, fpg
     ref0 = reference_track(exp, params)
     plant = DeltaPlant(params, theta0_rad=ref0.theta0_rad)
     counts = list(plant.encoder_counts())
-    axes, ref = build_axis_controllers(controller, exp, params, counts, modules)
+    axes, ref = build_axis_controllers(controller, exp, params, counts, modules, target)
     samples = _host_samples(axes, ref)
     source = StreamedReference(samples) if reference_source == "stream" else StoredReference(samples)
     fw = ServoFirmware(regmap, tb, target, axes, source, home_counts=counts,

@@ -31,7 +31,7 @@ def fake_q_module(law_module, cycles=400):
         state, u = law_module.step(coeffs[0], state, counts / coeffs[1], ref)
         return state, volts_to_command(u)
 
-    return SimpleNamespace(coefficients=coefficients, initial_state=initial_state, step=step,
+    return SimpleNamespace(__name__="fake_q", coefficients=coefficients, initial_state=initial_state, step=step,
                            reference=lambda coeffs, th, om, al: Reference(th, om, al),
                            step_cycles=lambda target: cycles)
 

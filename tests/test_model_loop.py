@@ -1,0 +1,139 @@
+"""The bit-true closed loop (firmware model + hdl.model + plant) against the float loop with the
+same latency, its instrumentation, and the watchdog when the firmware stops.
+
+Why the loops can differ at all: the command is quantised to SQ1.15 (305 µV), the fixed-point
+controllers quantise coefficients and states, and the bit-true loop applies each command one plant
+step (100 µs) after its sample (the LDAC falls ≈ 53 µs after the strobe; the plant sees it from
+the next boundary). The zero-latency float run is therefore not the reference; ``run_float_delayed``
+with the same one-step latency is. The fixed-point laws are ``dsp.qmdds`` / ``dsp.qpid`` when they
+exist; until then a stand-in runs the float law on the counts and quantises only the command.
+"""
+
+import dataclasses
+import importlib.util
+import math
+
+import numpy as np
+import pytest
+
+from deltaservo.dsp import mdds, pid
+from deltaservo.sim.experiments import EXPERIMENTS
+from deltaservo.sim.model_loop import (HdlModelPort, ModelLoopError, run_float_delayed,
+                                       run_model_with)
+from deltaservo.sim.params import RobotParams
+from test_firmware import fake_q_module
+
+P = RobotParams()
+CPR = P.counts_per_rad
+
+
+def _modules(controller):
+    real = "qmdds" if controller.startswith("mdds") else "qpid"
+    if importlib.util.find_spec(f"deltaservo.dsp.{real}") is not None:
+        return None  # the real fixed-point laws
+    return [fake_q_module(mdds if real == "qmdds" else pid)] * 3
+
+
+def _run(exp, controller, **kw):
+    return run_model_with(exp, controller, P, fpga_factory=lambda rm, pins: HdlModelPort(rm, pins, 1000),
+                          modules=_modules(controller), **kw)
+
+
+@pytest.fixture(scope="module", params=[("step", "pid-tuned"), ("trajectory", "pid-tuned"),
+                                        ("step", "mdds"), ("trajectory", "mdds")], ids=lambda p: "/".join(p))
+def pair(request):
+    name, controller = request.param
+    exp = EXPERIMENTS[name]
+    return name, controller, _run(exp, controller), run_float_delayed(exp, controller, P, 1)
+
+
+def test_model_run_reports_no_missed_deadline_fault_underrun_or_bus_error(pair):
+    _, _, r, _ = pair
+    m = r.meta
+    assert m["missed_deadlines"] == [] and m["reference_underruns"] == []
+    f = m["fpga_faults"]
+    assert (f["fault_watchdog"], f["fault_estop"], f["safe"], f["LATE_COMMIT_COUNT"],
+            f["IRQ_OVERRUN_COUNT"], f["BUS_ERROR"]) == (0, 0, 0, 0, 0, 0)
+    assert f["ENC_ERRORS"] == [0, 0, 0]  # no illegal transition or glitch from the schedule
+    assert m["interrupts"] == r.t_s.size
+    assert m["latency_plant_steps"] == [1]  # every LDAC lands in the first plant step
+
+
+def test_model_run_has_the_float_run_shape(pair):
+    _, _, r, f = pair
+    assert r.backend == "model"
+    for a in ("t_s", "theta_ref_rad", "theta_rad", "u_v", "counts"):
+        assert getattr(r, a).shape == getattr(f, a).shape
+    assert r.counts.dtype == np.int64
+    np.testing.assert_array_equal(r.theta_rad, r.counts / CPR)
+
+
+def test_pid_joint_error_is_within_one_count_of_the_float_run_every_sample(pair):
+    name, controller, r, f = pair
+    if controller != "pid-tuned":
+        pytest.skip("per-sample agreement is the PID's claim; MDDS below")
+    assert np.abs(r.counts - f.counts).max() <= 1
+
+
+def test_mdds_trajectory_error_statistics_are_within_one_count_of_the_float_run(pair):
+    """MDDS's one-sample disturbance estimate turns one count of velocity into ≈ 0.15 V: the loop
+    dithers by a few counts around the path and any 1-LSB difference reshuffles the dither, so
+    the claim is on the error statistics (RMS over the joints, mean per joint)."""
+    name, controller, r, f = pair
+    if (name, controller) != ("trajectory", "mdds"):
+        pytest.skip("trajectory/mdds claim")
+    er = (r.theta_ref_rad - r.theta_rad) * CPR
+    ef = (f.theta_ref_rad - f.theta_rad) * CPR
+    assert abs(math.sqrt((er ** 2).mean()) - math.sqrt((ef ** 2).mean())) <= 1.0
+    assert np.abs(er.mean(axis=0) - ef.mean(axis=0)).max() <= 1.0  # bias per joint
+    # (the peak of a dither is a tail statistic: it differs by a few counts, not claimed)
+
+
+def test_mdds_step_stays_within_one_plant_step_of_motion_of_the_float_run(pair):
+    """On the saturated step the dither shifts the switching instants by up to a plant step: the
+    bound is the float run's own largest motion in one plant step (speed · 100 µs)."""
+    name, controller, r, f = pair
+    if (name, controller) != ("step", "mdds"):
+        pytest.skip("step/mdds claim")
+    per_sample = np.abs(np.diff(f.counts, axis=0)).max()
+    one_plant_step = per_sample / P.timing.plant_steps_per_control
+    assert np.abs(r.counts - f.counts).max() <= math.ceil(1.5 * one_plant_step)
+    # after the transient (t >= 0.5 s, the loop still rings in both runs): the error
+    # statistics agree within one count
+    er = (r.theta_ref_rad - r.theta_rad)[500:] * CPR
+    ef = (f.theta_ref_rad - f.theta_rad)[500:] * CPR
+    assert abs(math.sqrt((er ** 2).mean()) - math.sqrt((ef ** 2).mean())) <= 1.0
+    assert abs(er.mean() - ef.mean()) <= 1.0
+    assert abs(np.abs(er).max() - np.abs(ef).max()) <= 1.0
+
+
+def test_watchdog_trips_and_the_plant_gets_zero_volts_when_the_firmware_stops():
+    exp = dataclasses.replace(EXPERIMENTS["step"], duration_s=0.25)
+    stop, n_wd = 150, 10
+    r = _run(exp, "pid-tuned", stop_after_strobes=stop, watchdog_strobes=n_wd)
+    per = P.timing.plant_steps_per_control
+    # last commit applied in period stop-1; periods stop .. stop+n_wd-1 are empty, strobe
+    # stop+n_wd ends the n_wd-th (hdl/safety.py); safe from the cycle after that strobe, so the
+    # plant sees it from the next boundary
+    trip_boundary = (stop + n_wd) * per + 1
+    en = r.meta["drive_enable"]
+    assert en[:trip_boundary].all() and not en[trip_boundary:].any()
+    u = r.meta["plant_voltage_v"]
+    assert np.all(u[trip_boundary:] == 0.0)
+    assert np.any(u[stop * per:trip_boundary] != 0.0)  # the FPGA held the last command until then
+    f = r.meta["fpga_faults"]
+    assert f["fault_watchdog"] == 1 and f["safe"] == 1
+    assert f["FAULT_SEQ"] == stop + n_wd + 1  # SEQ number of the tripping strobe (index + 1)
+    assert r.meta["interrupts"] == stop
+
+
+def test_unknown_reference_source_is_refused():
+    with pytest.raises(ModelLoopError, match=r"^reference_source must be 'stream' or 'stored', not 'usb'$"):
+        _run(EXPERIMENTS["step"], "pid-tuned", reference_source="usb")
+
+
+def test_controller_without_fixed_point_law_is_refused():
+    if _modules("mdds") is not None:
+        pytest.skip("needs the real fixed-point modules to pick from")
+    with pytest.raises(ModelLoopError, match=r"^controller 'tdc' has no fixed-point implementation"):
+        _run(EXPERIMENTS["step"], "tdc")
