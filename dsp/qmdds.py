@@ -164,7 +164,7 @@ def _generate(g: int, c1h: int, ah: int, lim: int, cmd_fmt: fx.QFormat, anti_win
     cs = F.PU_ACC.frac_bits - cmd_fmt.frac_bits
     e2_shift = F.COUNTS_ACC.frac_bits - F.REF_VELOCITY.frac_bits
     src = f"""
-def mdds_step(state, counts, ref, _S=QMddsState):
+def mdds_step(state, counts, ref, _S=QMddsState, _new=tuple.__new__):
     prev, x2s, aw, ues, primed = state
     pos, vel, acc = ref
     dp = counts - prev
@@ -205,11 +205,11 @@ def mdds_step(state, counts, ref, _S=QMddsState):
         w = {pmax}
     elif w < {pmin}:
         w = {pmin}
-    return _S(counts, -sl, w, ues, True), cmd
+    return _new(_S, (counts, -sl, w, ues, True)), cmd
 """
     else:
-        src += "    return _S(counts, -sl, 0, ues, True), cmd\n"
-    env: dict = {"QMddsState": QMddsState, "__builtins__": {}}
+        src += "    return _new(_S, (counts, -sl, 0, ues, True)), cmd\n"
+    env: dict = {"QMddsState": QMddsState, "tuple": tuple, "__builtins__": {}}
     exec(compile(src, "<qmdds step>", "exec"), env)  # noqa: S102 (source built from ints only)
     fn = env["mdds_step"]
     fn.source = src

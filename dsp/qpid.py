@@ -153,7 +153,7 @@ def _generate(p: PidParams, raw: dict, lim: int, cmd_fmt: fx.QFormat) -> Callabl
     kd_shift = F.COEF_KD.frac_bits + _CA.frac_bits - _PU.frac_bits
     cs = _PU.frac_bits - cmd_fmt.frac_bits
     L = [
-        "def pid_step(state, counts, ref, _S=QPidState):",
+        "def pid_step(state, counts, ref, _S=QPidState, _new=tuple.__new__):",
         "    prev, ep, integ, dprev, primed = state",
         "    pos, vel, acc = ref",
         f"    e = pos - (counts << {F.POS_ERROR.frac_bits})",
@@ -204,9 +204,9 @@ def _generate(p: PidParams, raw: dict, lim: int, cmd_fmt: fx.QFormat) -> Callabl
         L += ["    w = uv - v"] + _sat("w").rstrip("\n").split("\n")
         L += [f"    integ += {inc} + (({raw['kt']} * w) >> {kt_shift})"]
         L += _sat("integ").rstrip("\n").split("\n")
-    L += ["    return _S(counts, e, integ, d, True), cmd"]
+    L += ["    return _new(_S, (counts, e, integ, d, True)), cmd"]
     src = "\n".join(L) + "\n"
-    env: dict = {"QPidState": QPidState, "__builtins__": {}}
+    env: dict = {"QPidState": QPidState, "tuple": tuple, "__builtins__": {}}
     exec(compile(src, "<qpid step>", "exec"), env)  # noqa: S102 (source built from ints only)
     fn = env["pid_step"]
     fn.source = src

@@ -1,0 +1,83 @@
+"""``deltaservo export-coeffs``: the controllers' quantised coefficients for the DSP firmware.
+
+Designs the laws the experiments use (:mod:`deltaservo.sim.controllers`: MDDS with anti-windup,
+and the tuned PID, on the joint model at the home pose), quantises them
+(:mod:`deltaservo.dsp.coeffs`) for the command word of :mod:`deltaservo.hdl.formats`, and writes
+``deltaservo_coeffs.h`` + ``deltaservo_regs.h`` (``--format c``) or ``deltaservo_coeffs.json`` +
+``regmap.json`` (``--format json``). Everything is validated and rendered before the first file
+is written; each file is replaced atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["HELP", "add_arguments", "run", "LAWS"]
+
+HELP = "write the controllers' quantised coefficients (C header or JSON) and the register-map header"
+
+#: --controller choice -> (set name, registry name in deltaservo.sim.controllers)
+LAWS = {"mdds": ("mdds", "mdds"), "pid": ("pid", "pid-tuned")}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", metavar="FILE", help="robot parameters (TOML, see docs/robot.md)")
+    parser.add_argument("--controller", choices=["mdds", "pid", "all"], default="all",
+                        help="which law's coefficients (default: %(default)s; pid = the tuned PID)")
+    parser.add_argument("--format", choices=["c", "json"], default="c", help="output format (default: c)")
+    parser.add_argument("--c1", type=float, metavar="X",
+                        help="MDDS manifold slope c1 in 1/s (default: the paper's 20)")
+    parser.add_argument("-o", "--out", required=True, metavar="DIR", help="output folder (created if missing)")
+
+
+def _sets(args, params):
+    import dataclasses
+
+    from deltaservo.dsp import coeffs
+    from deltaservo.dsp.fixed import SQ
+    from deltaservo.hdl import formats as hf
+    from deltaservo.sim import controllers
+    from deltaservo.sim.experiments import EXPERIMENTS
+
+    cmd_fmt = SQ(hf.COMMAND_BITS - hf.COMMAND_FRAC_BITS, hf.COMMAND_FRAC_BITS)
+    fs = hf.COMMAND_FULL_SCALE_V
+    names = list(LAWS) if args.controller == "all" else [args.controller]
+    sets = []
+    for name in names:
+        kind, registry = LAWS[name]
+        laws = controllers.build(registry, EXPERIMENTS["step"], params)
+        for j, law in enumerate(laws):
+            p = law.params
+            if kind == "mdds":
+                if args.c1 is not None:
+                    p = dataclasses.replace(p, c1_1_s=args.c1)
+                sets.append(coeffs.mdds_set(p, j, params.counts_per_rad, cmd_fmt, fs))
+            else:
+                sets.append(coeffs.pid_set(p, j, params.counts_per_rad, cmd_fmt, fs))
+    return sets
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from deltaservo.dsp import cheader, coeffs
+    from deltaservo.hdl import export
+    from deltaservo.hdl.generate import write_text_atomic
+    from deltaservo.hdl.regmap import build_register_map
+    from deltaservo.sim.params import RobotParams, load_params
+
+    params = load_params(args.config) if args.config else RobotParams()
+    sets = _sets(args, params)
+    rm = build_register_map(3, sample_rate_hz=float(params.timing.control_rate_hz))
+    if args.format == "c":
+        files = {"deltaservo_coeffs.h": cheader.c_header(sets), "deltaservo_regs.h": export.c_header(rm)}
+    else:
+        files = {"deltaservo_coeffs.json": cheader.json_text(sets), "regmap.json": export.json_map(rm)}
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for name, text in files.items():
+        write_text_atomic(out / name, text)
+    print(coeffs.report(sets))
+    for name in files:
+        print(out / name)
+    return 0
