@@ -46,6 +46,7 @@ Assumptions
 
 from __future__ import annotations
 
+from bisect import bisect_left, insort
 from dataclasses import dataclass
 
 from deltaservo.hdl.dac import HALF_PERIODS_PER_FRAME, PU_REF_BIT, REG_DAC, frame_word
@@ -67,6 +68,9 @@ _M32 = (1 << 32) - 1
 _SAT16 = (1 << 16) - 1
 _INF = float("inf")
 _CMD_MASK = (1 << COMMAND_BITS) - 1
+# raw Gray-code step from (A, B) = levels & 3 to the next: +1 when A leads B, 0 if both changed
+_PHASE = {0b00: 0, 0b01: 1, 0b11: 2, 0b10: 3}  # bit 0 = A, bit 1 = B
+_GRAY_STEP = [[{1: 1, 3: -1}.get((_PHASE[b] - _PHASE[a]) % 4, 0) for b in range(4)] for a in range(4)]
 
 
 class ModelInputError(ValueError):
@@ -118,14 +122,25 @@ class _Decoder:
     cycles later (decode register, then the output registers).
     """
 
-    __slots__ = ("ev_c", "ev_l", "ptr", "p", "L", "oa", "rs", "n", "f_from", "f_queue",
-                 "done_x", "last_raw", "position", "direction", "illegal_count", "glitch_count",
-                 "illegal_flag", "glitch_flag", "armed", "latched", "index_position", "started",
-                 "v_last", "period", "arm_block_u")
+    __slots__ = ("ev_c", "ev_l", "cum", "mg", "dirty", "n_max", "last_change", "last_index", "raw_lv", "ptr",
+                 "p", "L", "oa", "rs", "n", "f_from", "f_queue", "done_x", "last_raw", "position",
+                 "direction", "illegal_count", "glitch_count", "illegal_flag", "glitch_flag",
+                 "armed", "latched", "index_position", "started", "v_last", "period",
+                 "arm_block_u")
 
     def __init__(self, filter_cycles):
         self.ev_c = []          # synchronised change cycle (raw cycle + 2)
         self.ev_l = []          # pin levels a | b << 1 | index << 2 from that cycle
+        # Fast path for clean quadrature (one of A/B changes, the same pin >= n clocks after its
+        # previous change): every such change is accepted n - 1 clocks after it arrives, so the
+        # position is a prefix sum of the raw Gray-code steps.
+        self.cum = [0]          # prefix sums of the raw steps
+        self.mg = []            # same-pin gap of a single A/B change (0 = not clean)
+        self.dirty = []         # indices with mg < n_max, ascending
+        self.n_max = max(filter_cycles, 1)  # largest filter length in effect or queued
+        self.last_change = [-(1 << 40)] * 3  # synchronised cycle of each pin's last change
+        self.last_index = [-1] * 3            # ... and its event index
+        self.raw_lv = 0
         self.ptr = 0
         self.p = 0              # synchronised levels seen so far
         self.L = 0              # accepted levels
@@ -133,7 +148,7 @@ class _Decoder:
         self.rs = [0, 0, 0]     # start cycle of each pin's open run
         self.n = max(filter_cycles, 1)
         self.f_from = 0
-        self.f_queue = []       # (cycle, filter_cycles) not yet reached
+        self.f_queue = []       # (cycle, filter length) not yet reached
         self.done_x = SETTLE_CYCLES  # filter cycles < done_x are resolved
         self.last_raw = -1
         self.position = 0
@@ -149,19 +164,71 @@ class _Decoder:
 
     def add(self, cycle, levels):
         if cycle == 0 and self.last_raw <= 0:
-            self.p = self.L = levels  # resting levels loaded during the settle cycles
+            self.p = self.L = self.raw_lv = levels  # resting levels, loaded while settling
             self.last_raw = 0
             return
+        if cycle == self.last_raw and self.ev_c and self.ev_c[-1] == cycle + SYNC_STAGES:
+            # a second level for the same cycle replaces the first
+            self.raw_lv = self.ev_l[-1] ^ self._pop_last()
         c = cycle + SYNC_STAGES
-        if cycle == self.last_raw:
-            self.ev_l[-1] = levels
+        ch = levels ^ self.raw_lv
+        self.last_raw = cycle
+        if not ch:
             return
+        lc, li = self.last_change, self.last_index
+        idx = len(self.ev_c)
+        gap = c - lc[ch >> 1] if ch == 1 or ch == 2 else 0
+        pairs = []
+        for k in (0, 1, 2):
+            if ch >> k & 1:
+                pairs.append((c - lc[k], li[k]))
+                lc[k], li[k] = c, idx
+        prev = self.raw_lv
         self.ev_c.append(c)
         self.ev_l.append(levels)
-        self.last_raw = cycle
+        self.cum.append(self.cum[-1] + _GRAY_STEP[prev & 3][levels & 3])
+        self.mg.append((gap, ch, pairs))
+        n_max = self.n_max
+        for g, pi in pairs:  # a change that cuts the previous run of its pin short
+            if g < n_max and pi >= self.ptr:
+                insort(self.dirty, pi)
+        if gap < n_max:
+            self.dirty.append(idx)
+        self.raw_lv = levels
+
+    def _pop_last(self):
+        """Drop the last event (same-cycle replacement); returns its change mask."""
+        _, ch, _ = self.mg.pop()
+        self.ev_c.pop()
+        self.ev_l.pop()
+        self.cum.pop()
+        for k in (0, 1, 2):
+            idx = len(self.ev_c) - 1
+            while idx >= 0 and not (self.mg[idx][1] >> k & 1):
+                idx -= 1
+            self.last_change[k] = self.ev_c[idx] if idx >= 0 else -(1 << 40)
+            self.last_index[k] = idx
+        self._reclassify(self.n_max)
+        return ch
 
     def set_filter(self, cycle, filter_cycles):
-        self.f_queue.append((cycle, max(filter_cycles, 1)))
+        n = max(filter_cycles, 1)
+        self.f_queue.append((cycle, n))
+        if n > self.n_max:
+            self._reclassify(max([n] + [q[1] for q in self.f_queue] + [self.n]))
+
+    def _reclassify(self, n_max):
+        self.n_max = n_max
+        mg, ptr = self.mg, self.ptr
+        dirty = set()
+        for k in range(ptr, len(mg)):
+            gap, _, pairs = mg[k]
+            if gap < n_max:
+                dirty.add(k)
+            for g, pi in pairs:
+                if g < n_max and pi >= ptr:
+                    dirty.add(pi)
+        self.dirty = sorted(dirty)
 
     def resolve(self, X):
         """Apply every filter-stage event in cycles < X."""
@@ -173,6 +240,29 @@ class _Decoder:
         oa = self.oa
         fq = self.f_queue
         while True:
+            if oa[0] == _INF and oa[1] == _INF and oa[2] == _INF and i < nev:
+                # fast path over clean events accepted before X (and before a filter change)
+                n = self.n
+                lim = X if not fq or fq[0][0] >= X else fq[0][0]
+                j = bisect_left(ev_c, lim - n + 1, i)
+                dirty = self.dirty
+                d = bisect_left(dirty, i)
+                if d < len(dirty) and dirty[d] < j:
+                    j = dirty[d]
+                if j > i:
+                    cum = self.cum
+                    self.position = (self.position + cum[j] - cum[i]) & _M32
+                    last = j - 1
+                    self.direction = int(cum[j] > cum[last])
+                    v = ev_c[last] + n + 1
+                    if j - i >= 2:
+                        self.period = min(ev_c[last] - ev_c[last - 1], _M32)
+                    elif self.started:
+                        self.period = min(v - self.v_last, _M32)
+                    self.started = True
+                    self.v_last = v
+                    self.p = self.L = ev_l[last]
+                    i = j
             c = ev_c[i] if i < nev else _INF
             a0, a1, a2 = oa
             amin = a0 if a0 < a1 else a1
@@ -185,6 +275,8 @@ class _Decoder:
                 for k in range(3):
                     if oa[k] != _INF:
                         oa[k] = max(w, self.rs[k] + n - 1)
+                self.ptr = i
+                self._reclassify(max([q[1] for q in fq] + [n]))
                 continue
             if x >= X:
                 break
