@@ -189,7 +189,8 @@ def build(config: BuildConfig | None = None, cache_dir=None, *, verbose: bool = 
         tb_v = build_dir / f"{TB_NAME}.v"
         _write_if_changed(core_v, texts[hdl_generate.OUTPUT_FILES[0]])
         _write_if_changed(tb_v, render_tb_top(config.n_axes, config.clk_hz, rm.has_dac, rm.has_pwm,
-                                              rm.addr_width, dut_name=hdl_generate.TOP_NAME))
+                                              rm.addr_width, dut_name=hdl_generate.TOP_NAME,
+                                              core_verilog=texts[hdl_generate.OUTPUT_FILES[0]]))
         sources = [core_v, tb_v]
         args = dict(sources=sources, hdl_toplevel=TB_NAME, build_dir=build_dir,
                     timescale=("1ns", "1ps"), waves=config.waves, verbose=verbose,

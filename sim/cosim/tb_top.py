@@ -36,9 +36,12 @@ that ends cycle c). An emulator edge at cycle X means the pins hold the new leve
 
 from __future__ import annotations
 
+import re
+
 from deltaservo.hdl.top import DAC_CHANNELS
 
-__all__ = ["TB_NAME", "RESET_CYCLES", "quadrature_pins", "half_period_ps", "render_tb_top"]
+__all__ = ["TB_NAME", "RESET_CYCLES", "quadrature_pins", "half_period_ps", "render_tb_top",
+           "comb_kick"]
 
 #: module name of the testbench top
 TB_NAME = "cosim_tb"
@@ -59,6 +62,37 @@ def half_period_ps(clk_hz: int) -> int:
     if (10 ** 12) % (2 * clk_hz):
         raise ValueError(f"clk_hz={clk_hz} has a half period that is not a whole number of ps")
     return 10 ** 12 // (2 * clk_hz)
+
+
+_MODULE = re.compile(r"^module\s+(\\\S+|\w+)\s*\(", re.M)
+_TRIGGER = re.compile(r"^\s*reg\s+(\\\$auto\$verilog_backend\S*)\s+=\s*0;", re.M)
+
+
+def _esc(name: str) -> str:
+    return name if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name) else f"\\{name} "
+
+
+def comb_kick(core_verilog: str, top: str, instance: str = "dut") -> str:
+    """Icarus-only ``initial`` block that toggles the time-0 trigger register Yosys puts into every
+    module of ``core_verilog`` (``reg \\$auto$verilog_backend...$1 = 0``, read by each
+    ``always @*``). Icarus 11 runs declaration initialisers before any process waits, so without
+    this event those combinational blocks stay X until an input happens to change: the generated
+    DAC master then sends an X frame and a stray LDAC after reset (Verilator, two-state, is
+    unaffected). Each module's instance path follows from its Yosys name ``top.inst.sub``."""
+    lines = []
+    mods = list(_MODULE.finditer(core_verilog))
+    for i, m in enumerate(mods):
+        name = m.group(1).lstrip("\\")
+        body = core_verilog[m.end():mods[i + 1].start() if i + 1 < len(mods) else len(core_verilog)]
+        trig = _TRIGGER.search(body)
+        if trig is None or not (name == top or name.startswith(top + ".")):
+            continue
+        parts = [instance] + [_esc(p) for p in name.split(".")[1:]]
+        lines.append(f"    {'.'.join(parts)}.{trig.group(1)} = 1'b1;")
+    if not lines:
+        return ""
+    return ("`ifndef VERILATOR\n  initial begin\n    #0.001;\n" + "\n".join(lines)
+            + "\n  end\n`endif")
 
 
 def _axis_block(i: int) -> str:
@@ -196,8 +230,9 @@ def _pwm_logic(i: int) -> str:
 
 
 def render_tb_top(n_axes: int, clk_hz: int, has_dac: bool, has_pwm: bool, addr_width: int,
-                  dut_name: str = "deltaservo_top") -> str:
-    """Verilog text of :data:`TB_NAME` around the core module ``dut_name`` of one build."""
+                  dut_name: str = "deltaservo_top", core_verilog: str | None = None) -> str:
+    """Verilog text of :data:`TB_NAME` around the core module ``dut_name`` of one build
+    (``core_verilog``, if given, adds the Icarus :func:`comb_kick` for it)."""
     half_ps = half_period_ps(clk_hz)
     n_dacs = -(-n_axes // DAC_CHANNELS) if has_dac else 0
     ports = [
@@ -253,5 +288,7 @@ module {TB_NAME} (""", "\n".join(ports), ");", f"""
             body.append(_dac_logic(j, min(DAC_CHANNELS, n_axes - j * DAC_CHANNELS)))
     if has_pwm:
         body += [_pwm_logic(i) for i in range(n_axes)]
+    if core_verilog is not None:
+        body.append(comb_kick(core_verilog, dut_name))
     body.append("endmodule\n")
     return "\n".join(body)
