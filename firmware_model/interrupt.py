@@ -5,7 +5,8 @@ interrupt is still running the new one starts when it returns)::
 
     isr_entry
     read SEQ, STATUS                          (faults, safe state)
-    read POSITION_i, ENC_ERRORS_i  i = 0..n-1 (snapshot of strobe k)
+    read POSITION_i                i = 0..n-1 (snapshot of strobe k)
+    read ENC_ERRORS_i              every ``encoder_check_period`` strobes (k % period == 0)
     take the reference sample k               (firmware_model.reference)
     step the n fixed-point controllers        (their step_cycles(target) each)
     write COMMAND_i                i = 0..n-1
@@ -70,7 +71,8 @@ class IsrResult:
     """One interrupt: ``strobe`` index, ``transactions`` (with DSP- and FPGA-cycle stamps),
     ``dsp_cycles`` from the irq request to the end of ``isr_exit`` (stalls included),
     ``start_cycle``/``end_cycle`` FPGA cycles, ``cpu_load`` = dsp_cycles / DSP cycles per strobe
-    period, ``counts`` and ``commands`` per axis, ``seq``/``status`` read, ``misses``."""
+    period, ``counts`` and ``commands`` per axis, ``seq``/``status`` read, ``enc_errors`` the last
+    ENC_ERRORS words read (this interrupt or an earlier one), ``misses``."""
 
     strobe: int
     transactions: list[Transaction]
@@ -110,22 +112,26 @@ class ServoFirmware:
     :mod:`deltaservo.firmware_model.reference`; ``home_counts`` per axis the count the encoder
     shows when the FPGA's POSITION reads 0 (homing offset, added to every read position);
     ``apply_delay_cycles`` (APPLY_DELAY_CYCLES written at configuration; 0 = immediate),
-    ``watchdog_strobes`` (WATCHDOG_STROBES). ``strict``: raise on a missed deadline.
+    ``watchdog_strobes`` (WATCHDOG_STROBES); ``encoder_check_period`` (>= 1 strobes): how often
+    the interrupt reads the ENC_ERRORS counters (housekeeping; the counters saturate, nothing is
+    lost between reads). ``strict``: raise on a missed deadline.
     """
 
     def __init__(self, regmap: RegisterMap, timebase: TimeBase, target: Target,
                  controllers: list[AxisController], reference, home_counts=None, *,
                  apply_delay_cycles: int = 2500, watchdog_strobes: int = 10,
-                 strict: bool = False) -> None:
+                 encoder_check_period: int = 10, strict: bool = False) -> None:
         n = regmap.n_axes
         if len(controllers) != n:
             raise FirmwareError(f"controllers must be one per axis ({n}), not {len(controllers)}")
         if timebase.clk_hz != regmap.clk_hz:
             raise FirmwareError(f"timebase clk_hz must equal the map's {regmap.clk_hz}, not {timebase.clk_hz}")
         for name, v, hi in (("apply_delay_cycles", apply_delay_cycles, timebase.sample_period_cycles - 1),
-                            ("watchdog_strobes", watchdog_strobes, (1 << 16) - 1)):
-            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= hi:
-                raise FirmwareError(f"{name} must be an integer in 0..{hi}, not {v!r}")
+                            ("watchdog_strobes", watchdog_strobes, (1 << 16) - 1),
+                            ("encoder_check_period", encoder_check_period, 1 << 30)):
+            lo = 1 if name == "encoder_check_period" else 0
+            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+                raise FirmwareError(f"{name} must be an integer in {lo}..{hi}, not {v!r}")
         self.regmap = regmap
         self.timebase = timebase
         self.target = target
@@ -134,6 +140,8 @@ class ServoFirmware:
         self.home_counts = tuple(home_counts) if home_counts is not None else (0,) * n
         self.apply_delay_cycles = apply_delay_cycles
         self.watchdog_strobes = watchdog_strobes
+        self.encoder_check_period = encoder_check_period
+        self.enc_errors = (0,) * n  # last ENC_ERRORS words read
         self.strict = strict
         self.step_cycles = [c.step_cycles if c.step_cycles is not None else c.module.step_cycles(target)
                             for c in controllers]
@@ -182,8 +190,10 @@ class ServoFirmware:
         for i in range(n):
             word = yield bus.read("POSITION", axis=i)
             counts.append(self.home_counts[i] + _signed(word, POSITION_BITS))
-        for i in range(n):
-            errors.append((yield bus.read("ENC_ERRORS", axis=i)))
+        if k % self.encoder_check_period == 0:
+            for i in range(n):
+                errors.append((yield bus.read("ENC_ERRORS", axis=i)))
+            self.enc_errors = tuple(errors)
         strobe_time_s = k / tb.control_rate_hz
         refs = self.reference.take(k, bus, strobe_time_s)
         commands = []
@@ -217,4 +227,4 @@ class ServoFirmware:
             raise DeadlineMissedError(misses[0])
         dsp = bus.dsp_cycle
         return IsrResult(k, bus.log, dsp, origin, end, dsp / self._period_dsp, tuple(counts),
-                         tuple(commands), seq, status, tuple(errors), misses)
+                         tuple(commands), seq, status, self.enc_errors, misses)

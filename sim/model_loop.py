@@ -123,6 +123,20 @@ def _host_samples(axes, ref):
             for k in range(len(th))]
 
 
+class _Instrumented:
+    """A controller module whose step is its instrumented variant ``fn(state, counts, ref)``."""
+
+    def __init__(self, module, fn):
+        self._module, self._fn = module, fn
+        self.__name__ = module.__name__
+
+    def step(self, coeffs, state, counts, ref):
+        return self._fn(state, counts, ref)
+
+    def __getattr__(self, name):
+        return getattr(self._module, name)
+
+
 def run_model(exp: Experiment, controller: str, params: RobotParams, progress=None) -> Run:
     """Run ``exp`` with ``controller`` on the bit-true backend (C28x at 150 MHz, the
     :mod:`deltaservo.hdl.model` FPGA, reference streamed from the host)."""
@@ -203,11 +217,13 @@ def run_model_with(exp: Experiment, controller: str, params: RobotParams, *, fpg
                    apply_delay_cycles: int = DEFAULT_APPLY_DELAY_CYCLES, filter_cycles: int = 3,
                    watchdog_strobes: int = 10, reference_source: str = "stream",
                    stop_after_strobes: int | None = None, modules=None, strict: bool = False,
-                   progress=None) -> Run:
+                   instrument: bool = False, progress=None) -> Run:
     """The bit-true loop with every part chosen: ``fpga_factory(regmap, start_pins) -> FpgaPort``;
     ``target`` the DSP; ``reference_source`` "stream" (host link) or "stored" (DSP RAM);
     ``stop_after_strobes``: the firmware stops servicing interrupts after that many (watchdog
-    test). Returns a :class:`Run` with ``backend="model"``; ``meta`` holds ``dsp_cycles``
+    test); ``instrument``: run the controllers' instrumented (bit-identical, slower) steps and
+    report every site's range (``meta["overflows"]``: site -> (wraps, saturations) for sites with
+    any, ``meta["range_report"]``). Returns a :class:`Run` with ``backend="model"``; ``meta`` holds ``dsp_cycles``
     (per interrupt), ``cpu_load`` (per interrupt), ``missed_deadlines`` (list of one-line
     strings), ``reference_underruns``, ``fpga_faults``, ``plant_voltage_v`` (per boundary, (M, 3)),
     ``drive_enable`` (per boundary), ``t0_cycles``, ``latency_plant_steps``."""
@@ -223,6 +239,13 @@ def run_model_with(exp: Experiment, controller: str, params: RobotParams, *, fpg
     counts = list(plant.encoder_counts())
     axes, ref = build_axis_controllers(controller, exp, params, counts, modules, target)
     samples = _host_samples(axes, ref)
+    inst = None
+    if instrument:
+        from deltaservo.dsp.fixed import Instrument
+
+        inst = Instrument()
+        for j, a in enumerate(axes):
+            a.module = _Instrumented(a.module, a.module.instrumented(a.coeffs, inst, prefix=f"axis{j}"))
     source = StreamedReference(samples) if reference_source == "stream" else StoredReference(samples)
     fw = ServoFirmware(regmap, tb, target, axes, source, home_counts=counts,
                        apply_delay_cycles=apply_delay_cycles, watchdog_strobes=watchdog_strobes,
@@ -247,29 +270,34 @@ def run_model_with(exp: Experiment, controller: str, params: RobotParams, *, fpg
     n_bound = n_samples * per
     codes = [0, 0, 0]
     enabled = 1
-    u_plant = np.zeros((n_bound, 3))
-    en_log = np.zeros(n_bound, dtype=np.int8)
+    u = [0.0, 0.0, 0.0]
+    u_plant, en_log = [], []  # per boundary; arrays at the end
     results = []
     gen = pending = None
     ldac_cycles = []
     queued = []  # strobes whose interrupt waits for the running one
+    advance, encoder_counts, pins, window_edges = plant.advance, plant.encoder_counts, fpga.pins, tb.window_edges
+    counts = tuple(counts)
     for n in range(n_bound):
         t_n = tb.boundary_cycle(n)
-        for cyc, kind, value in fpga.outputs_until(t_n):
-            if kind == "dac":
-                codes = list(value)
-                ldac_cycles.append(cyc)
-            else:
-                enabled = int(value)
-        u = [command_to_volts(c) for c in codes] if enabled else [0.0, 0.0, 0.0]
-        u_plant[n] = u
-        en_log[n] = enabled
-        plant.step(u)
-        new = plant.encoder_counts()
-        for j in range(3):
-            if new[j] != counts[j]:
-                fpga.pins(j, tb.window_edges(n, counts[j], new[j]))
-        counts = list(new)
+        changes = fpga.outputs_until(t_n)
+        if changes:
+            for cyc, kind, value in changes:
+                if kind == "dac":
+                    codes = list(value)
+                    ldac_cycles.append(cyc)
+                else:
+                    enabled = int(value)
+            u = [command_to_volts(c) for c in codes] if enabled else [0.0, 0.0, 0.0]
+        u_plant.append(u)
+        en_log.append(enabled)
+        advance(u, 1)
+        new = encoder_counts()
+        if new != counts:
+            for j in range(3):
+                if new[j] != counts[j]:
+                    pins(j, window_edges(n, counts[j], new[j]))
+            counts = new
         if n % per == 0:
             k = n // per
             if stop_after_strobes is None or k < stop_after_strobes:
@@ -298,6 +326,8 @@ def run_model_with(exp: Experiment, controller: str, params: RobotParams, *, fpg
         except StopIteration as stop:
             results.append(stop.value)
 
+    u_plant = np.array(u_plant, dtype=float).reshape(n_bound, 3)
+    en_log = np.array(en_log, dtype=np.int8)
     by_k = {r.strobe: r for r in results}
     cpr = params.counts_per_rad
     counts_log = np.zeros((n_samples, 3), dtype=np.int64)
@@ -335,6 +365,10 @@ def run_model_with(exp: Experiment, controller: str, params: RobotParams, *, fpg
         "drive_enable": en_log,
         "interrupts": len(results),
     }
+    if inst is not None:
+        meta["overflows"] = {p.name: (p.wraps, p.saturations) for p in inst.probes
+                             if p.wraps or p.saturations}
+        meta["range_report"] = inst.range_report()
     return Run(exp.name, controller, "model", ref.t_s, ref.theta_rad, counts_log / cpr, u_log,
                counts_log, meta=meta)
 

@@ -137,3 +137,18 @@ def test_controller_without_fixed_point_law_is_refused():
         pytest.skip("needs the real fixed-point modules to pick from")
     with pytest.raises(ModelLoopError, match=r"^controller 'tdc' has no fixed-point implementation"):
         _run(EXPERIMENTS["step"], "tdc")
+
+
+@pytest.mark.parametrize("controller", ["mdds", "pid-tuned"])
+def test_instrumented_run_shows_no_wrap_and_saturation_only_at_the_command_limit(controller):
+    """The saturated step (the worst case for ranges): every probe of the fixed-point laws is free
+    of wraps; the only saturating sites are the intended ±10 V command clamp."""
+    if _modules(controller) is not None:
+        pytest.skip("needs the real fixed-point laws and their probes")
+    exp = dataclasses.replace(EXPERIMENTS["step"], duration_s=0.3)
+    r = _run(exp, controller, instrument=True)
+    over = r.meta["overflows"]
+    assert all(wraps == 0 for wraps, _ in over.values()), over
+    saturating = {name.split(".", 1)[1] for name, (_, sats) in over.items() if sats}
+    assert saturating and saturating <= {"u_v", "command"}, over
+    assert np.abs(r.u_v).max() == pytest.approx(10.0, abs=1e-3)  # it did saturate
