@@ -58,8 +58,9 @@ def run(seconds, edges_per_s, n_axes=3, clk_hz=50_000_000, sample_rate_hz=1000):
     n_periods = int(seconds * sample_rate_hz)
     for k in range(n_periods):
         for axis in range(n_axes):
-            if k < len(edges[axis]):
-                model.add_encoder_events(axis, edges[axis][k])
+            if k < len(edges[axis]) and edges[axis][k]:
+                cyc, a_, b_, _ = zip(*edges[axis][k])
+                model.add_encoder_arrays(axis, cyc, a_, b_)
         strobe = model.next_strobe_cycle()
         c = max(c, strobe + 1 + 2000)  # firmware wakes 40 us after the irq
         for reg in ("SEQ", "STATUS"):

@@ -46,7 +46,7 @@ Assumptions
 
 from __future__ import annotations
 
-from bisect import bisect_left, insort
+from bisect import bisect_left
 from dataclasses import dataclass
 
 from deltaservo.hdl.dac import HALF_PERIODS_PER_FRAME, PU_REF_BIT, REG_DAC, frame_word
@@ -70,6 +70,7 @@ _INF = float("inf")
 _CMD_MASK = (1 << COMMAND_BITS) - 1
 # raw Gray-code step from (A, B) = levels & 3 to the next: +1 when A leads B, 0 if both changed
 _PHASE = {0b00: 0, 0b01: 1, 0b11: 2, 0b10: 3}  # bit 0 = A, bit 1 = B
+_BIG = 1 << 40
 _GRAY_STEP = [[{1: 1, 3: -1}.get((_PHASE[b] - _PHASE[a]) % 4, 0) for b in range(4)] for a in range(4)]
 
 
@@ -122,7 +123,7 @@ class _Decoder:
     cycles later (decode register, then the output registers).
     """
 
-    __slots__ = ("ev_c", "ev_l", "cum", "mg", "dirty", "n_max", "last_change", "last_index", "raw_lv", "ptr",
+    __slots__ = ("ev_c", "ev_l", "cum", "initial_levels", "dirty", "n_max", "last_change", "last_index", "raw_lv", "ptr",
                  "p", "L", "oa", "rs", "n", "f_from", "f_queue", "done_x", "last_raw", "position",
                  "direction", "illegal_count", "glitch_count", "illegal_flag", "glitch_flag",
                  "armed", "latched", "index_position", "started", "v_last", "period",
@@ -135,10 +136,10 @@ class _Decoder:
         # previous change): every such change is accepted n - 1 clocks after it arrives, so the
         # position is a prefix sum of the raw Gray-code steps.
         self.cum = [0]          # prefix sums of the raw steps
-        self.mg = []            # same-pin gap of a single A/B change (0 = not clean)
-        self.dirty = []         # indices with mg < n_max, ascending
+        self.initial_levels = 0
+        self.dirty = []         # indices of events that are not clean for n_max, ascending
         self.n_max = max(filter_cycles, 1)  # largest filter length in effect or queued
-        self.last_change = [-(1 << 40)] * 3  # synchronised cycle of each pin's last change
+        self.last_change = [-_BIG] * 3  # synchronised cycle of each pin's last change
         self.last_index = [-1] * 3            # ... and its event index
         self.raw_lv = 0
         self.ptr = 0
@@ -164,52 +165,96 @@ class _Decoder:
 
     def add(self, cycle, levels):
         if cycle == 0 and self.last_raw <= 0:
-            self.p = self.L = self.raw_lv = levels  # resting levels, loaded while settling
+            self.p = self.L = self.raw_lv = self.initial_levels = levels  # loaded while settling
             self.last_raw = 0
             return
-        if cycle == self.last_raw and self.ev_c and self.ev_c[-1] == cycle + SYNC_STAGES:
-            # a second level for the same cycle replaces the first
-            self.raw_lv = self.ev_l[-1] ^ self._pop_last()
         c = cycle + SYNC_STAGES
-        ch = levels ^ self.raw_lv
+        ev_c = self.ev_c
+        if cycle == self.last_raw and ev_c and ev_c[-1] == c:
+            self._pop_last()  # a second level for the same cycle replaces the first
         self.last_raw = cycle
+        prev = self.raw_lv
+        ch = levels ^ prev
         if not ch:
             return
-        lc, li = self.last_change, self.last_index
-        idx = len(self.ev_c)
-        gap = c - lc[ch >> 1] if ch == 1 or ch == 2 else 0
-        pairs = []
-        for k in (0, 1, 2):
-            if ch >> k & 1:
-                pairs.append((c - lc[k], li[k]))
-                lc[k], li[k] = c, idx
-        prev = self.raw_lv
-        self.ev_c.append(c)
-        self.ev_l.append(levels)
-        self.cum.append(self.cum[-1] + _GRAY_STEP[prev & 3][levels & 3])
-        self.mg.append((gap, ch, pairs))
-        n_max = self.n_max
-        for g, pi in pairs:  # a change that cuts the previous run of its pin short
-            if g < n_max and pi >= self.ptr:
-                insort(self.dirty, pi)
-        if gap < n_max:
+        idx = len(ev_c)
+        lc, li, n_max = self.last_change, self.last_index, self.n_max
+        if ch == 1 or ch == 2:
+            k = ch >> 1
+            if c - lc[k] < n_max:  # this change cuts the pin's previous run short
+                self._mark(li[k])
+                self.dirty.append(idx)
+            lc[k], li[k] = c, idx
+        else:
+            for k in (0, 1, 2):
+                if ch >> k & 1:
+                    if c - lc[k] < n_max:
+                        self._mark(li[k])
+                    lc[k], li[k] = c, idx
             self.dirty.append(idx)
+        ev_c.append(c)
+        self.ev_l.append(levels)
+        cum = self.cum
+        cum.append(cum[-1] + _GRAY_STEP[prev & 3][levels & 3])
         self.raw_lv = levels
 
+    def _mark(self, k):
+        dirty = self.dirty
+        if k < self.ptr or (dirty and dirty[-1] == k):
+            return
+        if not dirty or dirty[-1] < k:
+            dirty.append(k)
+        else:
+            i = bisect_left(dirty, k)
+            if i == len(dirty) or dirty[i] != k:
+                dirty.insert(i, k)
+
     def _pop_last(self):
-        """Drop the last event (same-cycle replacement); returns its change mask."""
-        _, ch, _ = self.mg.pop()
+        """Drop the last event (same-cycle replacement). Marks it left on earlier events stay:
+        a spare mark only sends a clean event down the exact slow path."""
+        idx = len(self.ev_c) - 1
+        ch = self.ev_l[idx] ^ (self.ev_l[idx - 1] if idx else self.initial_levels)
         self.ev_c.pop()
         self.ev_l.pop()
         self.cum.pop()
+        if self.dirty and self.dirty[-1] == idx:
+            self.dirty.pop()
+        self.raw_lv = self.ev_l[-1] if self.ev_l else self.initial_levels
         for k in (0, 1, 2):
-            idx = len(self.ev_c) - 1
-            while idx >= 0 and not (self.mg[idx][1] >> k & 1):
-                idx -= 1
-            self.last_change[k] = self.ev_c[idx] if idx >= 0 else -(1 << 40)
-            self.last_index[k] = idx
-        self._reclassify(self.n_max)
-        return ch
+            if ch >> k & 1:
+                self.last_index[k], self.last_change[k] = self._last_change_before(idx, k)
+
+    def _levels(self, k):
+        return self.ev_l[k] if k >= 0 else self.initial_levels
+
+    def _last_change_before(self, idx, k):
+        """(index, cycle) of the last event before idx that changed pin k."""
+        j = idx - 1
+        while j >= 0 and not ((self.ev_l[j] ^ self._levels(j - 1)) >> k & 1):
+            j -= 1
+        return (j, self.ev_c[j]) if j >= 0 else (-1, -_BIG)
+
+    def _rescan(self):
+        """Rebuild the dirty list of the unprocessed events for the current n_max."""
+        ev_c, ev_l, ptr, n_max = self.ev_c, self.ev_l, self.ptr, self.n_max
+        lc, li = [0] * 3, [0] * 3
+        for k in (0, 1, 2):
+            li[k], lc[k] = self._last_change_before(ptr, k)
+        dirty = set()
+        prev = self._levels(ptr - 1)
+        for idx in range(ptr, len(ev_c)):
+            c, lv = ev_c[idx], ev_l[idx]
+            ch = lv ^ prev
+            prev = lv
+            if not (ch == 1 or ch == 2):
+                dirty.add(idx)
+            for k in (0, 1, 2):
+                if ch >> k & 1:
+                    if c - lc[k] < n_max:
+                        dirty.add(idx)
+                        dirty.add(li[k])
+                    lc[k], li[k] = c, idx
+        self.dirty = sorted(d for d in dirty if d >= ptr)
 
     def set_filter(self, cycle, filter_cycles):
         n = max(filter_cycles, 1)
@@ -219,16 +264,7 @@ class _Decoder:
 
     def _reclassify(self, n_max):
         self.n_max = n_max
-        mg, ptr = self.mg, self.ptr
-        dirty = set()
-        for k in range(ptr, len(mg)):
-            gap, _, pairs = mg[k]
-            if gap < n_max:
-                dirty.add(k)
-            for g, pi in pairs:
-                if g < n_max and pi >= ptr:
-                    dirty.add(pi)
-        self.dirty = sorted(dirty)
+        self._rescan()
 
     def resolve(self, X):
         """Apply every filter-stage event in cycles < X."""
@@ -476,6 +512,28 @@ class ServoCoreModel:
                 raise ModelInputError(f"encoder event cycle must be >= {last}, not {cycle!r}")
             dec.add(cycle, (a & 1) | (b & 1) << 1 | (index & 1) << 2)
             last = cycle
+
+    def add_encoder_arrays(self, axis: int, cycles, a, b, index=None) -> None:
+        """Level changes of encoder ``axis`` as parallel sequences: ``cycles`` strictly
+        increasing and >= :attr:`now` (and >= 1), ``a``, ``b`` (and ``index``; None = held) the
+        levels from each cycle on. The fast way to feed long edge streams."""
+        if not (isinstance(axis, int) and 0 <= axis < self.n_axes):
+            raise ModelInputError(f"axis must be in 0..{self.n_axes - 1}, not {axis!r}")
+        dec = self._dec[axis]
+        last = max(self.now, dec.last_raw + 1, 1)
+        if index is None:
+            hold = dec.raw_lv & 4
+            for cycle, va, vb in zip(cycles, a, b):
+                if cycle < last:
+                    raise ModelInputError(f"encoder event cycles must increase from {last} on, not {cycle}")
+                dec.add(cycle, (va & 1) | (vb & 1) << 1 | hold)
+                last = cycle + 1
+        else:
+            for cycle, va, vb, vi in zip(cycles, a, b, index):
+                if cycle < last:
+                    raise ModelInputError(f"encoder event cycles must increase from {last} on, not {cycle}")
+                dec.add(cycle, (va & 1) | (vb & 1) << 1 | (vi & 1) << 2)
+                last = cycle + 1
 
     def set_estop(self, cycle: int, estop_n: int) -> None:
         """Raw ``estop_n`` pin level (active low) from ``cycle`` (>= :attr:`now`) on."""
