@@ -39,6 +39,7 @@ __all__ = [
     "initial_state",
     "reference",
     "step",
+    "axes_step",
     "instrumented",
     "step_ops",
     "step_cycles",
@@ -359,3 +360,9 @@ def step_cycles(target: Target, coeffs: QPidCoeffs, primed: bool = True,
                 integrating: bool = True) -> int:
     """DSP cycles of one joint's step on ``target`` from :func:`step_ops`."""
     return sum(target.cost(op) * n for op, n in step_ops(coeffs, primed, integrating).items())
+
+
+def axes_step(coeffs_seq) -> Callable:
+    """One generated function stepping several joints: ``f(states, counts, refs) -> (states,
+    commands)`` (tuples, one entry per joint), bit-identical to :func:`step` per joint."""
+    return F.fuse_steps([c.step_fn.source for c in coeffs_seq], {"_S": QPidState})

@@ -79,6 +79,18 @@ def test_fast_step_is_bit_identical_to_generic_reference_and_instrumented_on_ran
         assert inst_step(state, counts, ref) == want
 
 
+def test_axes_step_is_bit_identical_to_one_step_per_joint():
+    rng = random.Random(99)
+    co = [qmdds.coefficients(params(aw, c1_1_s=c1), CPR, CMD, FS)
+          for aw, c1 in ((True, 20.0), (False, 35.0), (True, 5.0))]
+    f = qmdds.axes_step(co)
+    for _ in range(500):
+        cases = [random_case(rng) for _ in range(3)]
+        states, counts, refs = (tuple(c[i] for c in cases) for i in range(3))
+        want = [qmdds.step(c, *case) for c, case in zip(co, cases)]
+        assert f(states, counts, refs) == (tuple(w[0] for w in want), tuple(w[1] for w in want))
+
+
 def test_counter_wrap_gives_the_same_commands_as_the_same_motion_away_from_the_wrap():
     co = qmdds.coefficients(params(), CPR, CMD, FS)
     offset = 2**31 - 300  # the motion below crosses +2**31 -> -2**31

@@ -91,6 +91,20 @@ def test_fast_step_is_bit_identical_to_generic_reference_and_instrumented_on_ran
         assert istep(state, counts, ref) == want
 
 
+def test_axes_step_is_bit_identical_to_one_step_per_joint():
+    co = [qpid.coefficients(VARIANTS[v], CPR, CMD, FS) for v in ("tuned", "clamp-filter-weight", "none-error")]
+    f = qpid.axes_step(co)
+    states = tuple(qpid.initial_state(c, 100) for c in co)
+    one = list(states)
+    for k in range(300):
+        counts = (100 + 3 * k, 100 - k, 100 + (k % 7))
+        refs = tuple(qpid.reference(c, 0.02 * (k > 10), 0.1, 0.5) for c in co)
+        states, cmds = f(states, counts, refs)
+        for j in range(3):
+            one[j], cmd = qpid.step(co[j], one[j], counts[j], refs[j])
+            assert cmd == cmds[j] and one[j] == states[j]
+
+
 def bound_lsb(co, samples):
     """Per-sample bound |command - float command| in LSB, derived from the formats.
 
