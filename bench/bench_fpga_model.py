@@ -1,7 +1,8 @@
 """Speed of hdl/model.py in a closed-loop-shaped run: 1 kHz strobes, 3 axes, firmware bus traffic.
 
 Usage: ``.venv/bin/python bench/bench_fpga_model.py [--seconds 1.0] [--edges-per-s 1e5]``.
-Only the model calls are timed; the encoder edge lists are built beforehand (the plant's job).
+Only the model calls are timed (process CPU time: the machine is shared); the encoder edge lists
+are built beforehand (the plant's job).
 """
 
 import argparse
@@ -47,10 +48,11 @@ def run(seconds, edges_per_s, n_axes=3, clk_hz=50_000_000, sample_rate_hz=1000):
     period = clk_hz // sample_rate_hz
     edges = edge_lists(n_axes, clk_hz, seconds, edges_per_s, period)
     n_edges = sum(len(c) for ax in edges for c in ax)
+    edges = [[tuple(zip(*chunk))[:3] if chunk else None for chunk in ax] for ax in edges]
     a = rm.address
     trig = rm.definition("TRIGGER")
     ack_commit = trig.field("irq_ack").mask | trig.field("commit").mask
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     c = 1
     for reg, v in (("APPLY_DELAY_CYCLES", period // 2), ("CONTROL", 1)):
         model.write(c, a(reg), v)
@@ -59,8 +61,7 @@ def run(seconds, edges_per_s, n_axes=3, clk_hz=50_000_000, sample_rate_hz=1000):
     for k in range(n_periods):
         for axis in range(n_axes):
             if k < len(edges[axis]) and edges[axis][k]:
-                cyc, a_, b_, _ = zip(*edges[axis][k])
-                model.add_encoder_arrays(axis, cyc, a_, b_)
+                model.add_encoder_arrays(axis, *edges[axis][k])
         strobe = model.next_strobe_cycle()
         c = max(c, strobe + 1 + 2000)  # firmware wakes 40 us after the irq
         for reg in ("SEQ", "STATUS"):
@@ -75,7 +76,7 @@ def run(seconds, edges_per_s, n_axes=3, clk_hz=50_000_000, sample_rate_hz=1000):
         c += 2
         model.advance(min((k + 1) * period, int(seconds * clk_hz)))
     model.flush_pwm(int(seconds * clk_hz))
-    wall = time.perf_counter() - t0
+    wall = time.process_time() - t0
     return wall, n_edges, model
 
 
@@ -86,7 +87,7 @@ def main():
     args = ap.parse_args()
     wall, n_edges, model = run(args.seconds, args.edges_per_s)
     print(f"simulated {args.seconds:g} s, {n_edges} encoder edges, {len(model.dac_updates)} DAC updates, "
-          f"{len(model.pwm_loads)} PWM load changes: {wall:.3f} s wall = {args.seconds / wall:.1f}x real time")
+          f"{len(model.pwm_loads)} PWM load changes: {wall:.3f} s CPU = {args.seconds / wall:.1f}x real time")
 
 
 if __name__ == "__main__":

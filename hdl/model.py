@@ -71,6 +71,8 @@ _CMD_MASK = (1 << COMMAND_BITS) - 1
 # raw Gray-code step from (A, B) = levels & 3 to the next: +1 when A leads B, 0 if both changed
 _PHASE = {0b00: 0, 0b01: 1, 0b11: 2, 0b10: 3}  # bit 0 = A, bit 1 = B
 _BIG = 1 << 40
+#: 32-bit write mask of each Wishbone ``sel`` (byte enable) pattern
+_SEL_MASK = [sum(0xFF << (8 * i) for i in range(4) if sel >> i & 1) for sel in range(16)]
 _GRAY_STEP = [[{1: 1, 3: -1}.get((_PHASE[b] - _PHASE[a]) % 4, 0) for b in range(4)] for a in range(4)]
 
 
@@ -197,6 +199,46 @@ class _Decoder:
         cum = self.cum
         cum.append(cum[-1] + _GRAY_STEP[prev & 3][levels & 3])
         self.raw_lv = levels
+
+    def add_many(self, cycles, levels):
+        """:meth:`add` for cycles that strictly increase (checked by the caller), inlined."""
+        ev_c, ev_l, cum = self.ev_c, self.ev_l, self.cum
+        lc, li, n_max = self.last_change, self.last_index, self.n_max
+        prev = self.raw_lv
+        total = cum[-1]
+        step = _GRAY_STEP
+        for cycle, levels_now in zip(cycles, levels):
+            if cycle == 0:
+                self.add(0, levels_now)
+                prev, total = self.raw_lv, cum[-1]
+                continue
+            ch = levels_now ^ prev
+            if not ch:
+                continue
+            c = cycle + SYNC_STAGES
+            idx = len(ev_c)
+            if ch == 1 or ch == 2:
+                k = ch >> 1
+                if c - lc[k] < n_max:
+                    self._mark(li[k])
+                    self.dirty.append(idx)
+                lc[k] = c
+                li[k] = idx
+            else:
+                for k in (0, 1, 2):
+                    if ch >> k & 1:
+                        if c - lc[k] < n_max:
+                            self._mark(li[k])
+                        lc[k], li[k] = c, idx
+                self.dirty.append(idx)
+            ev_c.append(c)
+            ev_l.append(levels_now)
+            total += step[prev & 3][levels_now & 3]
+            cum.append(total)
+            prev = levels_now
+        self.raw_lv = prev
+        if cycles:
+            self.last_raw = max(self.last_raw, cycles[-1])
 
     def _mark(self, k):
         dirty = self.dirty
@@ -486,6 +528,7 @@ class ServoCoreModel:
         self.drive_enable_changes: list[tuple[int, int]] = [(0, 1)]
         self.irq_changes: list[tuple[int, int]] = [(0, 0)]
         self._safe_log = 0
+        self._nxt = None  # cached next event cycle of the settled state (None = recompute)
 
     # ----------------------------------------------------------------------------------- inputs
 
@@ -520,20 +563,20 @@ class ServoCoreModel:
         if not (isinstance(axis, int) and 0 <= axis < self.n_axes):
             raise ModelInputError(f"axis must be in 0..{self.n_axes - 1}, not {axis!r}")
         dec = self._dec[axis]
+        cycles = list(cycles)
         last = max(self.now, dec.last_raw + 1, 1)
+        for cycle in cycles:
+            if not isinstance(cycle, int) or cycle < last:
+                raise ModelInputError(f"encoder event cycles must be integers increasing from {last} on, not {cycle!r}")
+            last = cycle + 1
         if index is None:
             hold = dec.raw_lv & 4
-            for cycle, va, vb in zip(cycles, a, b):
-                if cycle < last:
-                    raise ModelInputError(f"encoder event cycles must increase from {last} on, not {cycle}")
-                dec.add(cycle, (va & 1) | (vb & 1) << 1 | hold)
-                last = cycle + 1
+            levels = [(va & 1) | (vb & 1) << 1 | hold for va, vb in zip(a, b)]
         else:
-            for cycle, va, vb, vi in zip(cycles, a, b, index):
-                if cycle < last:
-                    raise ModelInputError(f"encoder event cycles must increase from {last} on, not {cycle}")
-                dec.add(cycle, (va & 1) | (vb & 1) << 1 | (vi & 1) << 2)
-                last = cycle + 1
+            levels = [(va & 1) | (vb & 1) << 1 | (vi & 1) << 2 for va, vb, vi in zip(a, b, index)]
+        if len(levels) != len(cycles):
+            raise ModelInputError(f"encoder arrays must have equal lengths, not {len(cycles)} and {len(levels)}")
+        dec.add_many(cycles, levels)
 
     def set_estop(self, cycle: int, estop_n: int) -> None:
         """Raw ``estop_n`` pin level (active low) from ``cycle`` (>= :attr:`now`) on."""
@@ -544,6 +587,7 @@ class ServoCoreModel:
             ev.pop()
         ev.append((c, estop_n & 1))
         self._estop_last_raw = cycle
+        self._nxt = None
 
     def _bus_request(self, cycle):
         self._check_cycle("bus request", cycle, max(self.now, self._last_req + 2))
@@ -569,17 +613,22 @@ class ServoCoreModel:
         self._bus_request(cycle)
         self._advance(cycle + 1)
         self.now = cycle + 1
+        self._nxt = None
         t = self.t
         placed = self._by_addr.get(addr & self._addr_mask)
-        wmask = 0
-        for i in range(4):
-            if sel >> i & 1:
-                wmask |= 0xFF << (8 * i)
+        wmask = _SEL_MASK[sel & 0xF]
         wdata = value & wmask
         if placed is None:
             self._bus_error |= self._e_unmapped_write
             return
         reg = placed.register
+        if reg.name == "COMMAND":  # the hot path: shadow words, nothing else reads them
+            r = self._cmd_reg[placed.axis]
+            new = ((self._rw[placed.address] & ~wmask) | wdata) & _CMD_MASK
+            self._rw[placed.address] = new
+            r[0] = r[1] if t - 1 >= r[2] else r[0]
+            r[1], r[2] = new, t
+            return
         width_mask = (1 << reg.width) - 1
         if reg.access is Access.RO:
             self._bus_error |= self._e_ro_write
@@ -698,13 +747,16 @@ class ServoCoreModel:
 
     def _advance(self, target):
         while self.t < target:
-            h = self._next_event()
+            h = self._nxt
+            if h is None:
+                h = self._nxt = self._next_event()
             if h >= target:
                 self._jump(target)
                 return
             if h > self.t:
                 self._jump(h)
             self._step()
+            self._nxt = None
 
     def _next_event(self):
         t = self.t
@@ -753,17 +805,17 @@ class ServoCoreModel:
         return nxt
 
     def _jump(self, t2):
-        """Move a settled state from cycle self.t to t2: only counters advance."""
-        if t2 <= self.t:
-            return
+        """Move a settled state from cycle self.t to t2 <= the next event: only the sample phase
+        advances (safe_d already equals safe, or the state would not be settled)."""
         if self._enable:
             self._ph += t2 - self.t
             if self._ph == self._last_phase + 1:
                 self._ph = 0
-        self._safe_d = self._safe_now()
         self.t = t2
-        self._update_estop()
-        self._log_safe()
+        ev = self._estop_ev
+        if self._estop_ptr < len(ev) and ev[self._estop_ptr][0] <= t2:
+            self._update_estop()
+            self._log_safe()
 
     def _update_estop(self):
         ev, i, t = self._estop_ev, self._estop_ptr, self.t
