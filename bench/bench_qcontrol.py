@@ -10,7 +10,8 @@ checked equal to the first run's; the instrumented commands equal the fast ones.
 
 Measurement: ``time.perf_counter`` around the N = 1000-sample experiment replayed ``--repeat``
 times (default 20 000 steps per run), ``--runs`` runs (default 7), variants interleaved
-round-robin; steps/s = steps / median run time (best run also printed). Cycles per 3-axis step
+round-robin; steps/s = steps / median wall-clock run time (best run also printed), and
+steps per CPU-second (``time.process_time``, median), which other processes' load disturbs less. Cycles per 3-axis step
 from :func:`step_cycles` on the C28x and Cortex-M4 models.
 
 Run: ``.venv/bin/python bench/bench_qcontrol.py [--runs 7] [--repeat 20]``.
@@ -104,21 +105,25 @@ def main(argv=None) -> None:
     steps = args.repeat * len(next(iter(cases.values()))[3])
     times: dict[str, list[float]] = {}
     ref_out: dict[str, list] = {}
+    cpu: dict[str, list[float]] = {}
     for _ in range(args.runs):
         for name, (mod, co, st, smp) in cases.items():
             for kind, fn in (("axes_step", timed_axes), ("3 x step", timed_fast),
                              ("instrumented", timed_instrumented)):
+                c0 = time.process_time()
                 dt, out = fn(mod, co, st, smp, args.repeat)
                 key = f"{name} {kind}"
                 times.setdefault(key, []).append(dt)
+                cpu.setdefault(key, []).append(time.process_time() - c0)
                 base = ref_out.setdefault(name, out)
                 assert out == base, f"{key}: commands differ between runs or variants"
     load = os.getloadavg()[0]
     print(f"3-axis step, {steps} steps per run, {args.runs} runs interleaved, "
           f"time.perf_counter; load average {load:.2f} on {os.cpu_count()} CPUs")
-    print(f"{'variant':<26} {'median steps/s':>15} {'best steps/s':>13}")
+    print(f"{'variant':<26} {'median steps/s':>15} {'best steps/s':>13} {'per CPU-second':>15}")
     for key, ts in times.items():
-        print(f"{key:<26} {steps / statistics.median(ts):>15,.0f} {steps / min(ts):>13,.0f}")
+        print(f"{key:<26} {steps / statistics.median(ts):>15,.0f} {steps / min(ts):>13,.0f} "
+              f"{steps / statistics.median(cpu[key]):>15,.0f}")
     print()
     print(f"{'cycles per 3-axis step':<26} {'C28x 150 MHz':>15} {'Cortex-M4 168 MHz':>18}")
     for name, (mod, co, _, _) in cases.items():

@@ -107,3 +107,13 @@ def test_c_header_compiles_and_a_c_program_prints_the_python_raw_values(tmp_path
     fracs = [c.fmt.frac_bits for x in s for c in x.coefficients]
     assert [(m, int(v), int(f)) for m, v, f in got[:-1]] == [(m, r, f) for (m, r), f in zip(names, fracs)]
     assert got[-1] == ["PU", "40"]
+
+
+def test_docs_dsp_md_carries_the_generated_formats_table():
+    from pathlib import Path
+
+    from deltaservo.dsp import formats
+
+    text = (Path(__file__).resolve().parent.parent / "docs" / "dsp.md").read_text()
+    inner = text.split("<!-- formats-table:begin -->\n", 1)[1].split("\n<!-- formats-table:end -->", 1)[0]
+    assert inner == formats.formats_table()
