@@ -86,6 +86,24 @@ class BuildConfig:
         return f"{self.simulator}-{self.n_axes}ax-{self.output}{'-waves' if self.waves else ''}-{digest}"
 
 
+#: Verilator control file: only the testbench top's signals are visible to VPI. The runner's
+#: blanket --public-flat-rw (dropped below) makes every Amaranth wire public and the model
+#: about 9x slower (measured 4.2 M -> 0.47 M cycles/s on this core).
+VERILATOR_CONTROL = f'`verilator_config\npublic_flat_rw -module "{TB_NAME}" -var "*"\n'
+
+
+def _verilator_runner():
+    from cocotb_tools.runner import Verilator
+
+    class _TbPublicVerilator(Verilator):
+        def _build_command(self):
+            cmds = super()._build_command()
+            cmds[0] = [a for a in cmds[0] if a != "--public-flat-rw"]
+            return cmds
+
+    return _TbPublicVerilator()
+
+
 def _write_if_changed(path: Path, text: str) -> bool:
     if path.is_file() and path.read_text() == text:
         return False
@@ -181,7 +199,7 @@ def build(config: BuildConfig | None = None, cache_dir=None, *, verbose: bool = 
         if not path.startswith(vbin + os.pathsep):
             os.environ["PATH"] = vbin + os.pathsep + path
         os.environ.setdefault("OBJCACHE", "ccache")
-    runner = get_runner(config.simulator)
+    runner = get_runner(config.simulator) if config.simulator == "icarus" else _verilator_runner()
     with FileLock(str(build_dir) + ".lock"):
         build_dir.mkdir(parents=True, exist_ok=True)
         texts = hdl_generate.render(**config.core_params())
@@ -192,6 +210,12 @@ def build(config: BuildConfig | None = None, cache_dir=None, *, verbose: bool = 
                                               rm.addr_width, dut_name=hdl_generate.TOP_NAME,
                                               core_verilog=texts[hdl_generate.OUTPUT_FILES[0]]))
         sources = [core_v, tb_v]
+        if config.simulator == "verilator":
+            from cocotb_tools.runner import VerilatorControlFile
+
+            vlt = build_dir / "cosim_public.vlt"
+            _write_if_changed(vlt, VERILATOR_CONTROL)
+            sources = [VerilatorControlFile(vlt), core_v, tb_v]
         args = dict(sources=sources, hdl_toplevel=TB_NAME, build_dir=build_dir,
                     timescale=("1ns", "1ps"), waves=config.waves, verbose=verbose,
                     log_file=build_dir / "build.log")
@@ -199,12 +223,21 @@ def build(config: BuildConfig | None = None, cache_dir=None, *, verbose: bool = 
             runner.build(**args)
         else:
             build_args = list(VERILATOR_ARGS) + (["--trace-fst"] if config.waves else [])
-            stamp_text = json.dumps({"sources": [p.read_text() for p in sources], "args": build_args,
+            stamp_text = json.dumps({"sources": [p.read_text() for p in (vlt, core_v, tb_v)], "args": build_args,
                                      "waves": config.waves, "python": sys.version}, sort_keys=True)
             stamp = hashlib.sha256(stamp_text.encode()).hexdigest()
             stamp_file = build_dir / "build.stamp"
             binary = build_dir / TB_NAME
             if not (binary.is_file() and stamp_file.is_file() and stamp_file.read_text() == stamp):
-                runner.build(build_args=build_args, **args)
+                # the wheel's verilated.mk leaves the precompiled-header include flag empty
+                saved = os.environ.get("MAKEFLAGS")
+                os.environ["MAKEFLAGS"] = ((saved + " ") if saved else "") + "CFG_CXXFLAGS_PCH_I=-include"
+                try:
+                    runner.build(build_args=build_args, **args)
+                finally:
+                    if saved is None:
+                        os.environ.pop("MAKEFLAGS", None)
+                    else:
+                        os.environ["MAKEFLAGS"] = saved
                 stamp_file.write_text(stamp)
     return Build(config=config, build_dir=build_dir, regmap=rm, runner=runner)

@@ -271,6 +271,23 @@ async def closed_loop(dut, job: dict, hooks=None) -> dict:
     }
 
 
+async def free_run(dut, job: dict) -> dict:
+    """The same build free-running for ``job["cycles"]`` cycles with one Python wake (the
+    reference of the speed figures); ``job["wakes"]`` > 1 splits it into that many waits."""
+    from deltaservo.sim.cosim.tb import Testbench
+
+    b = job["build"]
+    tb = Testbench(dut, b["n_axes"], b["clk_hz"], b["output"] != "pwm", b["output"] != "dac")
+    await tb.start()
+    n, wakes = job["cycles"], job.get("wakes", 1)
+    t = time.perf_counter()
+    for i in range(1, wakes + 1):
+        await tb.wait_cycle(n * i // wakes)
+    wall = time.perf_counter() - t
+    await tb.wait_cycle(n + 2)
+    return {"cycles": n, "wall_s": wall, "cycles_per_s": n / wall}
+
+
 def _read_job() -> dict:
     return json.loads(Path(JOB_FILE).read_text())
 
@@ -290,6 +307,9 @@ if _cocotb is not None:
         """The cocotb test body: runs the job in the working directory, writes its result."""
         job = _read_job()
         try:
+            if job.get("kind") == "free_run":
+                _write_result(await free_run(dut, job))
+                return
             hooks = None
             if job.get("fault"):
                 from deltaservo.sim.cosim import faults
