@@ -223,7 +223,7 @@ def instrumented(coeffs: QMddsCoeffs, instrument: fx.Instrument | None = None,
                  counter: CycleCounter | None = None, prefix: str = "mdds") -> Callable:
     """The same step built from :mod:`~deltaservo.dsp.fixed`'s compiled sites, each with a probe
     ``<prefix>.<site>`` in ``instrument`` and, when given, charging ``counter`` per executed op.
-    Bit-identical to :func:`step`; about 3x slower. Returns ``f(state, counts, ref)``."""
+    Bit-identical to :func:`step`; about 3-4x slower. Returns ``f(state, counts, ref)``."""
     inst = instrument if instrument is not None else fx.Instrument()
     P = lambda n: inst.probe(f"{prefix}.{n}")  # noqa: E731
     C, ca, pu = counter, F.COUNTS_ACC, F.PU_ACC
