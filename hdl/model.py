@@ -200,23 +200,31 @@ class _Decoder:
         cum.append(cum[-1] + _GRAY_STEP[prev & 3][levels & 3])
         self.raw_lv = levels
 
-    def add_many(self, cycles, levels):
-        """:meth:`add` for cycles that strictly increase (checked by the caller), inlined."""
+    def add_many(self, cycles, a, b, index, first):
+        """:meth:`add` for many changes, inlined: ``cycles`` must increase from ``first`` (>= 1);
+        ``index`` None holds the index level. Returns the first bad cycle, or None."""
         ev_c, ev_l, cum = self.ev_c, self.ev_l, self.cum
         lc, li, n_max = self.last_change, self.last_index, self.n_max
         prev = self.raw_lv
         total = cum[-1]
         step = _GRAY_STEP
-        for cycle, levels_now in zip(cycles, levels):
-            if cycle == 0:
-                self.add(0, levels_now)
-                prev, total = self.raw_lv, cum[-1]
-                continue
-            ch = levels_now ^ prev
+        idx = len(ev_c)
+        last = first - 1
+        bad = None
+        hold = prev & 4
+        if index is None:
+            levels = [(va & 1) | (vb & 1) << 1 | hold for va, vb in zip(a, b)]
+        else:
+            levels = [(va & 1) | (vb & 1) << 1 | (vi & 1) << 2 for va, vb, vi in zip(a, b, index)]
+        for cycle, lv in zip(cycles, levels):
+            if cycle <= last:
+                bad = cycle
+                break
+            last = cycle
+            ch = lv ^ prev
             if not ch:
                 continue
             c = cycle + SYNC_STAGES
-            idx = len(ev_c)
             if ch == 1 or ch == 2:
                 k = ch >> 1
                 if c - lc[k] < n_max:
@@ -232,13 +240,15 @@ class _Decoder:
                         lc[k], li[k] = c, idx
                 self.dirty.append(idx)
             ev_c.append(c)
-            ev_l.append(levels_now)
-            total += step[prev & 3][levels_now & 3]
+            ev_l.append(lv)
+            total += step[prev & 3][lv & 3]
             cum.append(total)
-            prev = levels_now
+            prev = lv
+            idx += 1
         self.raw_lv = prev
-        if cycles:
-            self.last_raw = max(self.last_raw, cycles[-1])
+        if last >= first:
+            self.last_raw = last
+        return bad
 
     def _mark(self, k):
         dirty = self.dirty
@@ -529,6 +539,7 @@ class ServoCoreModel:
         self.irq_changes: list[tuple[int, int]] = [(0, 0)]
         self._safe_log = 0
         self._nxt = None  # cached next event cycle of the settled state (None = recompute)
+        self._readers = {p.address: self._make_reader(p) for p in rm.registers}
 
     # ----------------------------------------------------------------------------------- inputs
 
@@ -563,20 +574,10 @@ class ServoCoreModel:
         if not (isinstance(axis, int) and 0 <= axis < self.n_axes):
             raise ModelInputError(f"axis must be in 0..{self.n_axes - 1}, not {axis!r}")
         dec = self._dec[axis]
-        cycles = list(cycles)
-        last = max(self.now, dec.last_raw + 1, 1)
-        for cycle in cycles:
-            if not isinstance(cycle, int) or cycle < last:
-                raise ModelInputError(f"encoder event cycles must be integers increasing from {last} on, not {cycle!r}")
-            last = cycle + 1
-        if index is None:
-            hold = dec.raw_lv & 4
-            levels = [(va & 1) | (vb & 1) << 1 | hold for va, vb in zip(a, b)]
-        else:
-            levels = [(va & 1) | (vb & 1) << 1 | (vi & 1) << 2 for va, vb, vi in zip(a, b, index)]
-        if len(levels) != len(cycles):
-            raise ModelInputError(f"encoder arrays must have equal lengths, not {len(cycles)} and {len(levels)}")
-        dec.add_many(cycles, levels)
+        first = max(self.now, dec.last_raw + 1, 1)
+        bad = dec.add_many(cycles, a, b, index, first)
+        if bad is not None:  # the events before it are taken
+            raise ModelInputError(f"encoder event cycles must increase from {first} on, not {bad!r}")
 
     def set_estop(self, cycle: int, estop_n: int) -> None:
         """Raw ``estop_n`` pin level (active low) from ``cycle`` (>= :attr:`now`) on."""
@@ -590,21 +591,26 @@ class ServoCoreModel:
         self._nxt = None
 
     def _bus_request(self, cycle):
-        self._check_cycle("bus request", cycle, max(self.now, self._last_req + 2))
+        earliest = self._last_req + 2
+        if earliest < self.now:
+            earliest = self.now
+        if cycle.__class__ is not int or cycle < earliest:  # Wishbone: wait for the ack
+            self._check_cycle("bus request", cycle, earliest)
         self._last_req = cycle
 
     def read(self, cycle: int, addr: int) -> int:
         """Read request in ``cycle``: the 32-bit word acked in ``cycle + 1``."""
         self._bus_request(cycle)
-        self._advance(cycle)
-        addr &= self._addr_mask
-        placed = self._by_addr.get(addr)
-        if placed is None:
-            value, err = UNMAPPED_READ_VALUE, self._e_unmapped_read
+        if self.t < cycle:
+            self._advance(cycle)
+        reader = self._readers.get(addr & self._addr_mask)
+        if reader is None:
+            value = UNMAPPED_READ_VALUE
         else:
-            value, err = self._read_value(placed), 0
+            value = reader()
         self._advance(cycle + 1)
-        self._bus_error |= err
+        if reader is None:
+            self._bus_error |= self._e_unmapped_read
         self.now = cycle + 1
         return value
 
@@ -691,6 +697,19 @@ class ServoCoreModel:
         were sampled before it."""
         self.advance(max(cycle, self.now))
         self._pwm_advance(cycle)
+
+    def _make_reader(self, placed):
+        """A function returning the word a read of ``placed`` gets in the current cycle."""
+        reg = placed.register
+        if reg.access is Access.WO:
+            return lambda: 0
+        if reg.constant:
+            return lambda v=reg.reset: v
+        if reg.access is Access.RW:
+            return lambda rw=self._rw, a=placed.address: rw[a]
+        if placed.axis is not None:
+            return lambda s=self._snap, ax=placed.axis, i=_SNAP_INDEX[reg.name]: s[ax][i]
+        return lambda p=placed: self._read_value(p)
 
     def _read_value(self, placed):
         reg = placed.register
