@@ -7,7 +7,7 @@ the paper's section 3.1 recovers (``tests/test_identify.py`` shows it does).
 
 | name          | law                                                                          |
 |---------------|------------------------------------------------------------------------------|
-| mdds          | MDDS eqs (30)-(36), c1 = 20, b̄ = -1.5·b, saturation-aware u_es (anti-windup) |
+| mdds          | MDDS eqs (30)-(36), c1 = 20, b̄ = -3·b, saturation-aware u_es (anti-windup)   |
 | mdds-literal  | the same, literal u_es update (no anti-windup)                               |
 | tdc           | time-delay control with MDDS's equivalent gains (K_P = c1/h, K_D = c1 + 1/h) |
 | pid-paper     | the paper's PID gains (Table 1 for the step, Table 2 for the trajectory)     |
@@ -29,9 +29,11 @@ __all__ = ["CONTROLLERS", "JointLaw", "Reference", "build", "MDDS_C1_1_S"]
 
 #: The paper's manifold slope (Table 2: c1 = c2 = c3 = 20).
 MDDS_C1_1_S = 20.0
-#: |b̄| / b: 2 rather than the 1.5 minimum, because b rises about 19 % with the arms at -1 rad and
-#: the one-step law needs |b̄| >= 1.4·b_true with backward-difference velocity (docs/control.md).
-B_BAR_MARGIN = 2.0
+#: |b̄| / b. The one-step law needs |b̄| >= 1.4·b_true with backward-difference velocity and no
+#: latency (docs/control.md); b rises about 19 % with the arms at -1 rad, and the bit-true loop adds
+#: one plant step (100 µs) of latency. With 2.0 the delayed loop falls into a ±10 V limit cycle on
+#: the step; 3.0 is stable with and without the latency, and smoother (docs/experiments.md).
+B_BAR_MARGIN = 3.0
 
 
 @dataclass(frozen=True)
