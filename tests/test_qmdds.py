@@ -221,10 +221,11 @@ def test_fixed_command_agrees_with_float_law_within_derived_bound_on_paper_exper
             if site not in qmdds.EXPECTED_OVERFLOW_SITES:
                 assert pr.wraps == pr.saturations == 0, pr
         assert inst.probe("mdds.dpos").wraps == inst.probe("mdds.e1").wraps == 0
-    # the derived bound stays within 1.5 LSB on the paper's runs (the literal law's wound-up
-    # u_es makes the g-error term the largest, about 0.9 LSB); the measured worst is 0.52
+    # With anti-windup the derived bound stays within 0.6 LSB on the paper's runs. The literal
+    # law's wound-up u_es (hundreds of pu) multiplies the error of g in the bound (in fact the
+    # errors of g·B and u_es cancel), so its bound is looser; the measured worst stays near 0.5.
     print(f"{exp} {name}: worst |diff| {worst_diff:.4f} LSB, worst bound {worst_bound:.4f} LSB")
-    assert worst_bound < 1.5
+    assert worst_bound < (0.6 if name == "mdds" else 4.0)
     assert worst_diff <= 0.55
 
 
