@@ -41,6 +41,7 @@ from deltaservo.hdl.formats import COMMAND_FULL_SCALE_V, command_to_volts
 from deltaservo.hdl.regmap import build_register_map
 from deltaservo.sim import controllers
 from deltaservo.sim.experiments import Experiment, Run, reference_track
+from deltaservo.sim.loop import run_float
 from deltaservo.sim.params import RobotParams
 from deltaservo.sim.plant import DeltaPlant
 
@@ -375,40 +376,11 @@ def run_model_with(exp: Experiment, controller: str, params: RobotParams, *, fpg
 
 def run_float_delayed(exp: Experiment, controller: str, params: RobotParams,
                       delay_plant_steps: int = 1, progress=None) -> Run:
-    """The float loop of :func:`deltaservo.sim.loop.run_float` with each command applied
-    ``delay_plant_steps`` (0 .. steps per sample) plant steps after its sample (the previous
-    command held until then): the float reference with the bit-true loop's latency."""
-    n_sub = params.timing.plant_steps_per_control
-    if isinstance(delay_plant_steps, bool) or not isinstance(delay_plant_steps, int) \
-            or not 0 <= delay_plant_steps <= n_sub:
-        raise ModelLoopError(f"delay_plant_steps must be an integer in 0..{n_sub}, not {delay_plant_steps!r}")
-    ref = reference_track(exp, params)
-    laws = controllers.build(controller, exp, params, ref.theta0_rad)
-    plant = DeltaPlant(params, theta0_rad=ref.theta0_rad)
-    cpr = params.counts_per_rad
-    n = ref.t_s.size
-    u_log = np.empty((n, 3))
-    counts_log = np.empty((n, 3), dtype=np.int64)
-    states = [law.initial_state(law.params, th0) for law, th0 in zip(laws, ref.theta0_rad)]
-    th, om, al = ref.theta_rad.tolist(), ref.omega_rad_s.tolist(), ref.alpha_rad_s2.tolist()
-    Reference = controllers.Reference
-    u_prev = [0.0, 0.0, 0.0]
-    for k in range(n):
-        c = plant.encoder_counts()
-        u = [0.0, 0.0, 0.0]
-        for j, law in enumerate(laws):
-            states[j], u[j] = law.step(law.params, states[j], c[j] / cpr,
-                                       Reference(th[k][j], om[k][j], al[k][j]))
-        u_log[k] = u
-        counts_log[k] = c
-        if delay_plant_steps:
-            plant.advance(u_prev, delay_plant_steps)
-        plant.advance(u, n_sub - delay_plant_steps)
-        u_prev = u
-        if progress is not None and k % 100 == 99:
-            progress(100)
-    return Run(exp.name, controller, f"float+{delay_plant_steps}step", ref.t_s, ref.theta_rad,
-               counts_log / cpr, u_log, counts_log,
-               meta={"plant_rate_hz": params.timing.plant_rate_hz,
-                     "control_rate_hz": params.timing.control_rate_hz,
-                     "latency_plant_steps": delay_plant_steps})
+    """The float loop (:func:`deltaservo.sim.loop.run_float`) with the bit-true loop's latency:
+    each command reaches the plant ``delay_plant_steps`` plant steps after its sample."""
+    try:
+        return run_float(exp, controller, params, progress=progress, delay_plant_steps=delay_plant_steps)
+    except ValueError as exc:
+        raise ModelLoopError(str(exc)) from None
+
+
