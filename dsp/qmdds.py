@@ -34,6 +34,7 @@ from typing import Callable, NamedTuple
 
 from deltaservo.dsp import fixed as fx
 from deltaservo.dsp import formats as F
+from deltaservo.dsp.codegen import fuse_steps
 from deltaservo.dsp.mdds import MddsParams
 from deltaservo.dsp.target import CycleCounter, Target
 
@@ -314,4 +315,4 @@ def axes_step(coeffs_seq) -> Callable:
     """One generated function stepping several joints at once (the hot loop of a multi-axis
     firmware model): ``f(states, counts, refs) -> (states, commands)`` (tuples, one entry per
     joint), bit-identical to :func:`step` per joint and about 1.2x faster than three calls."""
-    return F.fuse_steps([c.step_fn.source for c in coeffs_seq], {"_S": QMddsState})
+    return fuse_steps([c.step_fn.source for c in coeffs_seq], {"_S": QMddsState})

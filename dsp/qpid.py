@@ -29,6 +29,7 @@ from typing import Callable, NamedTuple
 
 from deltaservo.dsp import fixed as fx
 from deltaservo.dsp import formats as F
+from deltaservo.dsp.codegen import fuse_steps
 from deltaservo.dsp.pid import PidParams
 from deltaservo.dsp.target import CycleCounter, Target
 
@@ -365,4 +366,4 @@ def step_cycles(target: Target, coeffs: QPidCoeffs, primed: bool = True,
 def axes_step(coeffs_seq) -> Callable:
     """One generated function stepping several joints: ``f(states, counts, refs) -> (states,
     commands)`` (tuples, one entry per joint), bit-identical to :func:`step` per joint."""
-    return F.fuse_steps([c.step_fn.source for c in coeffs_seq], {"_S": QPidState})
+    return fuse_steps([c.step_fn.source for c in coeffs_seq], {"_S": QPidState})
