@@ -66,12 +66,12 @@ async def encoder_snapshots(dut):
                         "spec": [[w.first_cycle, w.spacing_cycles] if w else None for w in spec]})
         if n % per == 0 and n:
             r = reads[-1]
-            r["seq"] = await bus.read("SEQ")
+            r["seq"] = await bus.read("SEQ", cycle=t_n + 1)  # snapshot readable from t_n + 1
             for i in range(rm.n_axes):
                 r["position"].append(await bus.read("POSITION", i))
                 r["age"].append(await bus.read("EDGE_AGE_CYCLES", i))
                 r["period"].append(await bus.read("EDGE_PERIOD_CYCLES", i))
-    await tb.wait_cycle(tb.cycle() + 2)
+    await tb.wait_cycle(t0 + job["windows"] * window)  # the last window's edges are all out
     _done({"t0": t0, "windows": windows, "reads": reads,
            "emulator": [tb.encoder_count(i) for i in range(rm.n_axes)]})
 
@@ -86,7 +86,7 @@ async def dac_commits(dut):
     sets += [[rng.randint(-32768, 32767) for _ in range(rm.n_axes)] for _ in range(job["sets"])]
     records = []
     await tb.wait_cycle(job["start_cycle"])  # after the DAC's init sequence
-    records.append({"before": tb.dac_commands(), "stats": tb.dac_stats()})
+    records.append({"dac": tb.dac_commands(), "stats": tb.dac_stats()})
     for cmds in sets:
         for i, c in enumerate(cmds):
             await bus.write("COMMAND", c & 0xFFFF, i)

@@ -1,0 +1,63 @@
+"""Open-loop checks of the co-simulation harness itself (Icarus; a few seconds each).
+
+Expectations come from the cores' documented contracts, not from a run: the decoder latency
+``3 + max(filter, 1)`` (hdl/quadrature.py), the immediate-mode commit path (hdl/command.py: commit
+pulse t -> applied t + 2), the top's applied -> DAC start of 2 clocks (hdl/top.py) and the DAC's
+``start_to_ldac_cycles`` (hdl/dac.py).
+"""
+
+import pytest
+
+from deltaservo.hdl.dac import start_to_ldac_cycles
+from deltaservo.sim.cosim.build import BuildConfig, build
+
+pytestmark = [pytest.mark.cosim, pytest.mark.xdist_group("cosim")]
+
+
+@pytest.fixture(scope="module")
+def icarus_dac(cosim_cache):
+    return build(BuildConfig(output="dac", simulator="icarus"), cosim_cache)
+
+
+def test_dac_receiver_shows_each_committed_set_after_one_ldac_at_the_documented_cycle(icarus_dac, tmp_path):
+    res = icarus_dac.run("tb_open_loop", tmp_path, {"seed": 7, "sets": 4, "start_cycle": 200,
+                                                   "settle_cycles": 300}, testcase="dac_commits")
+    first, *recs = res["records"]
+    # after reset: the two init frames (range, power-up), no LDAC, outputs at the 0 code
+    assert first["dac"] == [0, 0, 0]
+    assert first["stats"] == {"ldac_count": 0, "ldac_cycle": 0, "frames": 2, "bad_frames": 0}
+    for i, r in enumerate(recs, start=1):
+        assert r["dac"] == r["commands"]
+        assert r["stats"]["ldac_count"] == i
+        assert r["stats"]["frames"] == 2 + 3 * i and r["stats"]["bad_frames"] == 0
+        # TRIGGER write in n -> pulse n + 1 -> applied n + 3 -> DAC start n + 5 -> LDAC
+        assert r["stats"]["ldac_cycle"] == r["commit_cycle"] + 5 + start_to_ldac_cycles(3, 0)
+
+
+@pytest.mark.parametrize("filter_cycles,phase", [(3, 0), (0, 2)])
+def test_encoder_emulator_snapshot_equals_target_at_every_strobe(icarus_dac, tmp_path, filter_cycles, phase):
+    window, period = 500, 2000
+    latency = 3 + max(filter_cycles, 1)
+    job = {"seed": 11 + filter_cycles, "phase": phase, "period_cycles": period, "window_cycles": window,
+           "filter_cycles": filter_cycles, "guard": latency, "windows": 40,
+           "max_delta": (window - latency) // max(filter_cycles, 1) - 1}
+    res = icarus_dac.run("tb_open_loop", tmp_path, job, testcase="encoder_snapshots")
+    wins, per = res["windows"], period // window
+    assert res["emulator"] == wins[-1]["targets"]
+    assert len(res["reads"]) == job["windows"] // per - 1
+    for r in res["reads"]:
+        n = r["k"] * per  # the strobe on boundary n latched the count reached in window n - 1
+        assert r["seq"] == r["k"] + 1
+        assert r["position"] == wins[n - 1]["targets"]
+        for axis in range(3):
+            # every edge cycle scheduled before boundary n, from the window specs
+            edges = []
+            for j, w in enumerate(wins[:n]):
+                spec = w["spec"][axis]
+                if spec:
+                    prev = wins[j - 1]["targets"][axis] if j else 0
+                    first, spacing = spec
+                    edges += [first + e * spacing for e in range(abs(w["targets"][axis] - prev))]
+            t_n = res["t0"] + n * window
+            assert r["age"][axis] == t_n - edges[-1] - latency
+            assert r["period"][axis] == edges[-1] - edges[-2]
