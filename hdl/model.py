@@ -577,7 +577,8 @@ class ServoCoreModel:
         first = max(self.now, dec.last_raw + 1, 1)
         bad = dec.add_many(cycles, a, b, index, first)
         if bad is not None:  # the events before it are taken
-            raise ModelInputError(f"encoder event cycles must increase from {first} on, not {bad!r}")
+            earliest = max(first, dec.last_raw + 1)
+            raise ModelInputError(f"encoder event cycles must increase from {earliest} on, not {bad!r}")
 
     def set_estop(self, cycle: int, estop_n: int) -> None:
         """Raw ``estop_n`` pin level (active low) from ``cycle`` (>= :attr:`now`) on."""

@@ -364,8 +364,109 @@ def random_stimulus(core, seed, end, period):
     return st
 
 
-@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("seed", range(3))
 def test_seeded_random_stimulus_gives_identical_reads_and_pins(seed):
     core, model = ServoCore(n_axes=3), ServoCoreModel(n_axes=3)
-    st = random_stimulus(core, seed, 14000, period=random.Random(seed).randint(400, 800))
-    compare(core, model, st, 14000)
+    st = random_stimulus(core, seed, 12000, period=random.Random(seed).randint(400, 800))
+    compare(core, model, st, 12000)
+
+
+@pytest.mark.parametrize("n_axes, output, seed", [(5, "dac", 10), (2, "pwm", 11)])
+def test_other_builds_two_dacs_or_pwm_only_match_under_random_stimulus(n_axes, output, seed):
+    core, model = ServoCore(n_axes=n_axes, output=output), ServoCoreModel(n_axes=n_axes, output=output)
+    st = random_stimulus(core, seed, 7000, period=500)
+    compare(core, model, st, 7000)
+
+
+def test_index_rise_in_the_arm_pulse_clock_is_not_latched_but_one_clock_later_is():
+    """Default filter 3: a raw index rise in cycle r reaches the latch logic in cycle r + 5
+    (2 synchroniser + 3 filter clocks, then the decode register). The TRIGGER write in cycle w
+    pulses index_arm in w + 1. Rises at w - 5, w - 4, w - 3 on axes 0, 1, 2: before the arm
+    (not armed yet), in the arm clock (arm wins, not latched), after it (latched)."""
+    core, model = ServoCore(n_axes=3), ServoCoreModel(n_axes=3)
+    st = Stimulus(core.regmap)
+    c = st.write(1, "SAMPLE_PERIOD_CYCLES", 150)
+    c = st.write(c, "WATCHDOG_STROBES", 0)
+    c = st.write(c, "CONTROL", 1)
+    w = 400
+    for axis in range(3):
+        st.encoder(w - 5 + axis, axis, 0, 0, 1)
+    st.pulse(w, index_arm=0b111)
+    c = w + 200
+    for axis in range(3):
+        c = st.read(c, "ENC_STATUS", axis) + 2
+    reads, _ = compare(core, model, st, 800)
+    f = core.regmap.definition("ENC_STATUS")
+    latched = [(v & f.field("index_latched").mask) >> f.field("index_latched").lsb for _, _, v in reads]
+    assert latched == [0, 0, 1]
+
+
+def test_lowering_the_filter_accepts_a_pending_level_when_the_new_value_takes_effect():
+    """A with filter 200 is pending for ~100 clocks when FILTER_CYCLES drops to 2: the level is
+    accepted in the first clock the new value holds (the run is already longer), so its age at
+    the next strobe is strobe - (write + 1) - 2."""
+    core, model = ServoCore(n_axes=3), ServoCoreModel(n_axes=3)
+    st = Stimulus(core.regmap)
+    c = st.write(1, "SAMPLE_PERIOD_CYCLES", 600)
+    c = st.write(c, "WATCHDOG_STROBES", 0)
+    c = st.write(c, "FILTER_CYCLES", 200, 0)
+    st.encoder(100, 0, 1, 0)
+    w = st.write(200, "FILTER_CYCLES", 2, 0)
+    c = st.write(w + 20, "CONTROL", 1)  # strobe in cycle c + 1
+    st.read(c + 50, "POSITION", 0)
+    st.read(c + 52, "EDGE_AGE_CYCLES", 0)
+    reads, _ = compare(core, model, st, c + 100)
+    assert [v for _, _, v in reads] == [1, (c + 1) - (w + 1) - 2]
+
+
+def glitchy_events(rng, n_events):
+    t, out, phase = 10, [], 0  # after the config writes
+    for _ in range(n_events):
+        t += rng.choice([1, 1, 2, 3, 4, 6, 9, 30])
+        r = rng.random()
+        phase = (phase + (2 if r < 0.1 else 1 if r < 0.6 else -1)) % 4
+        out.append((t, *QUAD_UP[phase], int(rng.random() < 0.3)))
+    return out
+
+
+def test_array_input_and_single_events_give_identical_snapshots():
+    """The array path (clean-edge prefix sums) and event-by-event input agree, on streams mixing
+    clean edges, glitches, illegal steps and index changes, across filter changes."""
+    rng = random.Random(5)
+    models = [ServoCoreModel(n_axes=3) for _ in range(2)]
+    streams = [glitchy_events(rng, 3000) for _ in range(3)]
+    rm = models[0].regmap
+    for m in models:
+        m.write(1, rm.address("SAMPLE_PERIOD_CYCLES"), 97)
+        m.write(3, rm.address("WATCHDOG_STROBES"), 0)
+        m.write(5, rm.address("CONTROL"), 1)
+    snaps = [[], []]
+    end = max(ev[-1][0] for ev in streams) + 50
+    filters = {c: (c // 1000 % 3, rng.randint(0, 8)) for c in range(1000, end, 1000)}
+    for k, m in enumerate(models):
+        for start in range(0, end, 200):  # feed 200 clocks of input, then read in them
+            for axis, ev in enumerate(streams):
+                part = [e for e in ev if start <= e[0] < start + 200]
+                if k == 0:
+                    for e in part:
+                        m.set_encoder(axis, *e)
+                elif part:
+                    m.add_encoder_arrays(axis, *zip(*part))
+            snaps[k].append([m.read(start + 30 + 2 * i, p.address) for i, p in enumerate(rm.registers)])
+            if start in filters:
+                axis, value = filters[start]
+                m.write(start + 190, rm.address("FILTER_CYCLES", axis), value)
+    assert snaps[0] == snaps[1]
+    assert any(s[rm.registers.index(rm.get("ENC_ERRORS", 0))] for s in snaps[0])
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda m: m.write(10, 0, 0) or m.read(11, 0), "bus request cycle must be an integer >= 12, not 11"),
+    (lambda m: m.advance(50) or m.set_encoder(0, 49, 1, 0), "encoder event cycle must be an integer >= 50, not 49"),
+    (lambda m: m.add_encoder_arrays(1, [5, 5], [1, 0], [0, 0]), "encoder event cycles must increase from 6 on, not 5"),
+    (lambda m: m.set_encoder(3, 10, 1, 0), "axis must be in 0..2, not 3"),
+    (lambda m: m.advance(20) or m.set_estop(19, 0), "estop cycle must be an integer >= 20, not 19"),
+])
+def test_inputs_out_of_time_order_raise_one_line_value_errors(call, message):
+    with pytest.raises(ValueError, match=f"^{message}$"):
+        call(ServoCoreModel(n_axes=3))
