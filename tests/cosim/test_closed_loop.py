@@ -1,0 +1,81 @@
+"""Closed loop in co-simulation against the bit-true model backend: sample for sample.
+
+Both loops share the firmware model, plant, controllers and time base; only the FPGA differs
+(generated Verilog in Verilator here, ``deltaservo.hdl.model`` there). So every latched count,
+every command the interrupt computed, every voltage the plant received at each boundary and every
+interrupt's DSP cycle count must be identical; a difference is a bug in one of the two FPGAs
+or in this harness.
+"""
+
+import dataclasses
+import importlib.util
+
+import numpy as np
+import pytest
+
+from deltaservo.sim.cosim.closed_loop import run_cosim
+from deltaservo.sim.experiments import EXPERIMENTS
+from deltaservo.sim.model_loop import HdlModelPort, run_model_with
+from deltaservo.sim.params import RobotParams
+
+pytestmark = [pytest.mark.cosim, pytest.mark.xdist_group("cosim")]
+
+WINDOW_S = 0.05
+
+
+def _model(name, controller, duration_s, **kw):
+    params = RobotParams()
+    exp = dataclasses.replace(EXPERIMENTS[name], duration_s=duration_s)
+    rate = params.timing.control_rate_hz
+    return run_model_with(exp, controller, params,
+                          fpga_factory=lambda rm, pins: HdlModelPort(rm, pins, rate), **kw)
+
+
+def _assert_identical(cos, mod):
+    assert cos.meta["t0_cycles"] == mod.meta["t0_cycles"]
+    np.testing.assert_array_equal(cos.counts, mod.counts)
+    np.testing.assert_array_equal(cos.u_v, mod.u_v)
+    np.testing.assert_array_equal(cos.meta["plant_voltage_v"], mod.meta["plant_voltage_v"])
+    np.testing.assert_array_equal(cos.meta["drive_enable"], mod.meta["drive_enable"])
+    np.testing.assert_array_equal(cos.meta["dsp_cycles"], mod.meta["dsp_cycles"])
+    assert cos.meta["missed_deadlines"] == mod.meta["missed_deadlines"]
+    assert cos.meta["latency_plant_steps"] == mod.meta["latency_plant_steps"]
+    assert cos.meta["irq_low_at_isr"] == []
+
+
+def _controllers():
+    out = ["mdds"]
+    marks = [] if importlib.util.find_spec("deltaservo.dsp.qpid") else \
+        [pytest.mark.skip(reason="deltaservo.dsp.qpid (fixed-point PID) not written yet")]
+    out.append(pytest.param("pid-tuned", marks=marks))
+    return out
+
+
+@pytest.mark.parametrize("controller", _controllers())
+@pytest.mark.parametrize("experiment", ["step", "trajectory"])
+def test_closed_loop_matches_the_model_backend_bit_for_bit(experiment, controller, tmp_path, cosim_cache):
+    cos = run_cosim(experiment, controller, simulator="verilator", duration_s=WINDOW_S,
+                    out_dir=tmp_path, cache_dir=cosim_cache)
+    mod = _model(experiment, controller, WINDOW_S)
+    _assert_identical(cos, mod)
+    assert cos.meta["interrupts"] == round(WINDOW_S * 1000)
+    assert np.any(cos.counts != cos.counts[0])  # the robot moved: not a trivial agreement
+
+
+def test_stopped_firmware_trips_the_watchdog_and_the_plant_gets_0_v(tmp_path, cosim_cache):
+    stop, wd = 5, 10
+    cos = run_cosim("trajectory", "mdds", simulator="verilator", duration_s=0.03, out_dir=tmp_path,
+                    cache_dir=cosim_cache, fault={"kind": "stop", "after_strobes": stop},
+                    watchdog_strobes=wd)
+    mod = _model("trajectory", "mdds", 0.03, stop_after_strobes=stop, watchdog_strobes=wd)
+    _assert_identical(cos, mod)
+    f = cos.meta["fpga_faults"]
+    assert f["fault_watchdog"] == 1 and f["safe"] == 1 and f["fault_estop"] == 0
+    # last commit applied in period `stop` (SEQ stop); `wd` empty periods end at strobe stop + wd + 1
+    assert f["FAULT_SEQ"] == stop + wd + 1
+    per = 10  # plant steps per sample
+    trip_boundary = (stop + wd) * per
+    pv, en = cos.meta["plant_voltage_v"], cos.meta["drive_enable"]
+    assert np.all(en[:trip_boundary] == 1) and np.all(en[trip_boundary + 1:] == 0)
+    assert np.all(pv[trip_boundary + 1:] == 0.0)
+    assert np.any(pv[stop * per:trip_boundary] != 0.0)  # the last command was held until the trip
