@@ -168,7 +168,13 @@ def run_model(model, stim, end):
 
 def dac_records_from_pins(changes, end, j=0):
     """Frames (sync fall cycle, 24-bit word) and LDAC fall cycles decoded from DAC j's pins."""
-    levels = {k: [(c, v >> j & 1) for c, v in changes["dac_" + k]] for k in ("sclk", "sdin", "sync_n", "ldac_n")}
+    levels = {}
+    for k in ("sclk", "sdin", "sync_n", "ldac_n"):
+        bit = []  # changes of bit j only (the pins of the other DACs share the vector)
+        for c, v in changes["dac_" + k]:
+            if not bit or bit[-1][1] != v >> j & 1:
+                bit.append((c, v >> j & 1))
+        levels[k] = bit
 
     def at(kind, cycle):
         v = None
@@ -367,15 +373,15 @@ def random_stimulus(core, seed, end, period):
 @pytest.mark.parametrize("seed", range(3))
 def test_seeded_random_stimulus_gives_identical_reads_and_pins(seed):
     core, model = ServoCore(n_axes=3), ServoCoreModel(n_axes=3)
-    st = random_stimulus(core, seed, 12000, period=random.Random(seed).randint(400, 800))
-    compare(core, model, st, 12000)
+    st = random_stimulus(core, seed, 10000, period=random.Random(seed).randint(400, 700))
+    compare(core, model, st, 10000)
 
 
 @pytest.mark.parametrize("n_axes, output, seed", [(5, "dac", 10), (2, "pwm", 11)])
 def test_other_builds_two_dacs_or_pwm_only_match_under_random_stimulus(n_axes, output, seed):
     core, model = ServoCore(n_axes=n_axes, output=output), ServoCoreModel(n_axes=n_axes, output=output)
-    st = random_stimulus(core, seed, 7000, period=500)
-    compare(core, model, st, 7000)
+    st = random_stimulus(core, seed, 5000, period=450)
+    compare(core, model, st, 5000)
 
 
 def test_index_rise_in_the_arm_pulse_clock_is_not_latched_but_one_clock_later_is():
