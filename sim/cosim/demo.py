@@ -1,0 +1,36 @@
+"""The co-simulation step of ``deltaservo demo``: a short Experiment 2 window on the generated
+Verilog, compared sample for sample with the model backend."""
+
+from __future__ import annotations
+
+import dataclasses
+
+__all__ = ["run", "DEMO_WINDOW_S"]
+
+#: simulated seconds of the demo window
+DEMO_WINDOW_S = 0.1
+
+
+def run(params, out_dir) -> bool:
+    """Co-simulate ``DEMO_WINDOW_S`` of the trajectory with MDDS (Verilator) into ``out_dir``;
+    print the comparison with the model backend; return whether they are identical."""
+    import pathlib
+
+    import numpy as np
+
+    from deltaservo.sim import report
+    from deltaservo.sim.cosim.closed_loop import run_cosim
+    from deltaservo.sim.experiments import EXPERIMENTS
+    from deltaservo.sim.model_loop import run_model
+
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    r = run_cosim("trajectory", "mdds", simulator="verilator", duration_s=DEMO_WINDOW_S, out_dir=out)
+    report.write_csv(r, out / "mdds_cosim.csv")
+    mod = run_model(dataclasses.replace(EXPERIMENTS["trajectory"], duration_s=DEMO_WINDOW_S), "mdds", params)
+    same = np.array_equal(mod.counts, r.counts) and np.array_equal(mod.meta["plant_voltage_v"],
+                                                                    r.meta["plant_voltage_v"])
+    m = r.meta
+    print(f"{DEMO_WINDOW_S * 1000:.0f} ms of trajectory/mdds on Verilator: {m['loop_cycles']} cycles in "
+          f"{m['loop_wall_s']:.1f} s; model backend {'identical sample for sample' if same else 'DIFFERS'}")
+    return same
