@@ -269,8 +269,12 @@ def synth_report(device: str = "ice40-up5k", *, target_mhz: float = 50.0, work_d
         work = Path(work_dir) if work_dir else Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
         (work / "harness.v").write_text(text)
-        script = (f"read_verilog harness.v; {synth_cmd} -top harness -json harness.json; "
-                  f"tee -o stat.txt stat")
+        # Amaranth names the element views of array ports `x[i]`; after flattening, a wire
+        # `core.bank.enc_errors[2]` reads like bit 2 of `core.bank.enc_errors`, and yosys 0.70's
+        # ABC reintegration (abc and abc9 alike) then shorted two flip-flop outputs on ECP5
+        # ("net multiply driven"). Plain names for every non-port wire avoid the collision.
+        script = (f"read_verilog harness.v; rename -unescape w:* x:* %d; "
+                  f"{synth_cmd} -top harness -json harness.json; tee -o stat.txt stat")
         for attempt in range(2):  # the WASM build of ABC occasionally exits 1 on a good netlist
             result = subprocess.run([yosys_exe, "-q", "-p", script], cwd=work, capture_output=True, text=True)
             if result.returncode == 0:
