@@ -12,10 +12,14 @@ Time
     about any later cycle.
 
 Inputs
-    * :meth:`~ServoCoreModel.set_encoder` / :meth:`~ServoCoreModel.add_encoder_events`: raw
-      ``a, b, index`` pin levels of one axis from a cycle on (asynchronous pins: the level is
-      what the first synchroniser stage samples at the end of that cycle). Levels set for cycle 0
-      are the resting levels after reset.
+    * :meth:`~ServoCoreModel.set_encoder` / :meth:`~ServoCoreModel.add_encoder_events` /
+      :meth:`~ServoCoreModel.add_encoder_arrays` (fastest): raw ``a, b, index`` pin levels of
+      one axis from a cycle on (the level the first synchroniser stage samples at the end of
+      that cycle). Levels set for cycle 0 are the resting levels after reset. Clean quadrature
+      (one phase changing, the same phase again no sooner than the filter length) is summed in
+      bulk; glitches, illegal steps, index changes and filter changes take an exact per-event
+      path. Decoders are resolved only when their state is latched (strobe) or touched (clear,
+      index arm).
     * :meth:`~ServoCoreModel.set_estop`: raw ``estop_n`` level from a cycle on (1 after reset).
     * :meth:`~ServoCoreModel.write` / :meth:`~ServoCoreModel.read`: one Wishbone B4 classic
       request (``cyc & stb``) in a cycle; a write takes effect on the edge that ends it, a read
@@ -35,6 +39,10 @@ Outputs (lists of records in cycle order, filled as the model advances)
     * :attr:`~ServoCoreModel.active_changes` (command set in force), :attr:`~ServoCoreModel.
       drive_enable_changes`, :attr:`~ServoCoreModel.irq_changes`: ``(cycle, value)``.
     * :meth:`~ServoCoreModel.next_strobe_cycle` predicts the next sample strobe.
+
+Speed (``bench/bench_fpga_model.py``, 1 s at 50 MHz, 1 kHz strobes, 3 axes, firmware reading
+    9 registers and writing 4 per period): about 0.22 s CPU with 1e5 encoder edges per second in
+    total, 0.35 s with 1e5 per axis (shared 2-core machine, CPython 3.11).
 
 Assumptions
     The hardware version modelled is the one in this tree (``hdl/top.py`` and the cores it
