@@ -11,8 +11,7 @@ import random
 import pytest
 from amaranth.sim import Simulator
 
-from deltaservo.hdl.dac import REG_DAC
-from deltaservo.hdl.model import DacFrame, ModelInputError, ServoCoreModel
+from deltaservo.hdl.model import ServoCoreModel
 from deltaservo.hdl.regmap import Access
 from deltaservo.hdl.top import ServoCore
 
