@@ -7,7 +7,8 @@ def add_arguments(parser):
     parser.add_argument("name", choices=["step", "trajectory"], help="experiment 1 (step) or 2 (trajectory)")
     parser.add_argument("--controller", default="mdds,pid-paper,pid-tuned",
                         help="comma-separated controllers (default: %(default)s); see docs/control.md")
-    parser.add_argument("--backend", default="float", help="float (reference) or model (bit-true DSP + FPGA)")
+    parser.add_argument("--backend", default="float", choices=["float", "model"],
+                        help="float (reference) or model (bit-true DSP + FPGA model); default: %(default)s")
     parser.add_argument("--config", metavar="FILE", help="robot parameters (TOML, see docs/robot.md)")
     parser.add_argument("--out", default="out", metavar="DIR", help="output folder (default: %(default)s)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
