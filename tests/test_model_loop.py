@@ -5,46 +5,42 @@ Why the loops can differ at all: the command is quantised to SQ1.15 (305 µV), t
 controllers quantise coefficients and states, and the bit-true loop applies each command one plant
 step (100 µs) after its sample (the LDAC falls ≈ 53 µs after the strobe; the plant sees it from
 the next boundary). The zero-latency float run is therefore not the reference; ``run_float_delayed``
-with the same one-step latency is. The fixed-point laws are ``dsp.qmdds`` / ``dsp.qpid`` when they
-exist; until then a stand-in runs the float law on the counts and quantises only the command.
+with the same one-step latency is.
 """
 
 import dataclasses
-import importlib.util
+import functools
 import math
 
 import numpy as np
 import pytest
 
-from deltaservo.dsp import mdds, pid
 from deltaservo.sim.experiments import EXPERIMENTS
 from deltaservo.sim.model_loop import (HdlModelPort, ModelLoopError, run_float_delayed,
                                        run_model_with)
 from deltaservo.sim.params import RobotParams
-from test_firmware import fake_q_module
 
 P = RobotParams()
 CPR = P.counts_per_rad
 
 
-def _modules(controller):
-    real = "qmdds" if controller.startswith("mdds") else "qpid"
-    if importlib.util.find_spec(f"deltaservo.dsp.{real}") is not None:
-        return None  # the real fixed-point laws
-    return [fake_q_module(mdds if real == "qmdds" else pid)] * 3
-
-
 def _run(exp, controller, **kw):
     return run_model_with(exp, controller, P, fpga_factory=lambda rm, pins: HdlModelPort(rm, pins, 1000),
-                          modules=_modules(controller), **kw)
+                          **kw)
 
 
-@pytest.fixture(scope="module", params=[("step", "pid-tuned"), ("trajectory", "pid-tuned"),
-                                        ("step", "mdds"), ("trajectory", "mdds")], ids=lambda p: "/".join(p))
-def pair(request):
-    name, controller = request.param
+@functools.cache
+def _pair(name, controller):
     exp = EXPERIMENTS[name]
     return name, controller, _run(exp, controller), run_float_delayed(exp, controller, P, 1)
+
+
+ALL_PAIRS = [("step", "pid-tuned"), ("trajectory", "pid-tuned"), ("step", "mdds"), ("trajectory", "mdds")]
+
+
+@pytest.fixture(params=ALL_PAIRS, ids=lambda p: "/".join(p))
+def pair(request):
+    return _pair(*request.param)
 
 
 def test_model_run_reports_no_missed_deadline_fault_underrun_or_bus_error(pair):
@@ -68,20 +64,17 @@ def test_model_run_has_the_float_run_shape(pair):
     np.testing.assert_array_equal(r.theta_rad, r.counts / CPR)
 
 
-def test_pid_joint_error_is_within_one_count_of_the_float_run_every_sample(pair):
-    name, controller, r, f = pair
-    if controller != "pid-tuned":
-        pytest.skip("per-sample agreement is the PID's claim; MDDS below")
+@pytest.mark.parametrize("name", ["step", "trajectory"])
+def test_pid_joint_error_is_within_one_count_of_the_float_run_every_sample(name):
+    _, _, r, f = _pair(name, "pid-tuned")
     assert np.abs(r.counts - f.counts).max() <= 1
 
 
-def test_mdds_trajectory_error_statistics_are_within_one_count_of_the_float_run(pair):
+def test_mdds_trajectory_error_statistics_are_within_one_count_of_the_float_run():
     """MDDS's one-sample disturbance estimate turns one count of velocity into ≈ 0.15 V: the loop
     dithers by a few counts around the path and any 1-LSB difference reshuffles the dither, so
     the claim is on the error statistics (RMS over the joints, mean per joint)."""
-    name, controller, r, f = pair
-    if (name, controller) != ("trajectory", "mdds"):
-        pytest.skip("trajectory/mdds claim")
+    _, _, r, f = _pair("trajectory", "mdds")
     er = (r.theta_ref_rad - r.theta_rad) * CPR
     ef = (f.theta_ref_rad - f.theta_rad) * CPR
     assert abs(math.sqrt((er ** 2).mean()) - math.sqrt((ef ** 2).mean())) <= 1.0
@@ -89,12 +82,10 @@ def test_mdds_trajectory_error_statistics_are_within_one_count_of_the_float_run(
     # (the peak of a dither is a tail statistic: it differs by a few counts, not claimed)
 
 
-def test_mdds_step_stays_within_one_plant_step_of_motion_of_the_float_run(pair):
+def test_mdds_step_stays_within_one_plant_step_of_motion_of_the_float_run():
     """On the saturated step the dither shifts the switching instants by up to a plant step: the
     bound is the float run's own largest motion in one plant step (speed · 100 µs)."""
-    name, controller, r, f = pair
-    if (name, controller) != ("step", "mdds"):
-        pytest.skip("step/mdds claim")
+    _, _, r, f = _pair("step", "mdds")
     per_sample = np.abs(np.diff(f.counts, axis=0)).max()
     one_plant_step = per_sample / P.timing.plant_steps_per_control
     assert np.abs(r.counts - f.counts).max() <= math.ceil(1.5 * one_plant_step)
@@ -133,8 +124,6 @@ def test_unknown_reference_source_is_refused():
 
 
 def test_controller_without_fixed_point_law_is_refused():
-    if _modules("mdds") is not None:
-        pytest.skip("needs the real fixed-point modules to pick from")
     with pytest.raises(ModelLoopError, match=r"^controller 'tdc' has no fixed-point implementation"):
         _run(EXPERIMENTS["step"], "tdc")
 
@@ -143,8 +132,6 @@ def test_controller_without_fixed_point_law_is_refused():
 def test_instrumented_run_shows_no_wrap_and_saturation_only_at_the_command_limit(controller):
     """The saturated step (the worst case for ranges): every probe of the fixed-point laws is free
     of wraps; the only saturating sites are the intended ±10 V command clamp."""
-    if _modules(controller) is not None:
-        pytest.skip("needs the real fixed-point laws and their probes")
     exp = dataclasses.replace(EXPERIMENTS["step"], duration_s=0.3)
     r = _run(exp, controller, instrument=True)
     over = r.meta["overflows"]
