@@ -28,9 +28,10 @@ def _rms(experiment, controller):
     return [j["rms_error_mrad"] for j in _summary(experiment, controller)["joints"]]
 
 
+@pytest.mark.parametrize("experiment", ["trajectory", "trajectory-fast"])
 @pytest.mark.parametrize("pid_name", ["pid-paper", "pid-tuned"])
-def test_mdds_with_anti_windup_tracks_the_trajectory_with_lower_rms_error_than_pid(pid_name):
-    for j, (m, p) in enumerate(zip(_rms("trajectory", "mdds"), _rms("trajectory", pid_name)), start=1):
+def test_mdds_with_anti_windup_tracks_the_trajectory_with_lower_rms_error_than_pid(experiment, pid_name):
+    for j, (m, p) in enumerate(zip(_rms(experiment, "mdds"), _rms(experiment, pid_name)), start=1):
         assert m < p, f"joint {j}: MDDS {m:.3f} mrad vs {pid_name} {p:.3f} mrad"
 
 

@@ -1,10 +1,13 @@
 """``deltaservo experiment step|trajectory``: one of the paper's experiments, several controllers."""
 
-HELP = "run one of the paper's experiments (step or trajectory) and write metrics, CSV, JSON and plots"
+HELP = "run one of the paper's experiments (step, trajectory, or the 4 Hz stress case) and write metrics, CSV, JSON and plots"
 
 
 def add_arguments(parser):
-    parser.add_argument("name", choices=["step", "trajectory"], help="experiment 1 (step) or 2 (trajectory)")
+    from deltaservo.sim.experiments import EXPERIMENTS
+
+    parser.add_argument("name", choices=list(EXPERIMENTS),
+                        help="step (Experiment 1), trajectory (Experiment 2) or trajectory-fast (its 4 Hz stress case)")
     parser.add_argument("--controller", default="mdds,pid-paper,pid-tuned",
                         help="comma-separated controllers (default: %(default)s); see docs/control.md")
     parser.add_argument("--backend", default="float", choices=["float", "model"],
