@@ -22,14 +22,14 @@ registers return 0; error cases are listed in :mod:`deltaservo.hdl.regmap`.
 
 from __future__ import annotations
 
-from amaranth import Cat, Const, Module, Signal, unsigned
+from amaranth import Cat, Const, Module, Mux, Signal, unsigned
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
 from deltaservo.hdl.formats import BUS_DATA_BITS
 from deltaservo.hdl.regmap import UNMAPPED_READ_VALUE, Access, RegisterMap
 
-__all__ = ["wishbone_signature", "RegisterBank", "port_name"]
+__all__ = ["wishbone_signature", "RegisterBank", "BankParameterError", "port_name"]
 
 
 def wishbone_signature(addr_width: int) -> wiring.Signature:
@@ -62,17 +62,35 @@ def _init(reg, n_axes):
     return [reg.reset] * n_axes if reg.per_axis else reg.reset
 
 
+class BankParameterError(ValueError):
+    """A :class:`RegisterBank` constructor argument that does not fit the map."""
+
+
 class RegisterBank(wiring.Component):
     """Register bank of ``regmap`` (see the module docstring for ports and timing).
 
     Reset: RW registers hold the map's reset values, WO pulses and W1C bits are 0, ``ack`` is 0.
+
+    ``lookahead``: names of RW registers that also get a ``name_next: Out(shape)`` port, the
+    value ``name`` will hold in the next cycle (``name`` itself while no write to it is decoded,
+    the written bytes merged in during the write request's clock). Combinational from the bus,
+    for users that must compare against a register one clock early.
     """
 
-    def __init__(self, regmap: RegisterMap):
+    def __init__(self, regmap: RegisterMap, *, lookahead=()):
         if not isinstance(regmap, RegisterMap):
             self._MustUse__silence = True  # a rejected constructor call is not an unused design
             raise TypeError(f"regmap must be a RegisterMap, not {regmap!r}")
+        for name in lookahead:
+            try:
+                ok = regmap.definition(name).access is Access.RW
+            except (KeyError, ValueError):
+                ok = False
+            if not ok:
+                self._MustUse__silence = True
+                raise BankParameterError(f"lookahead needs RW register names, not {name!r}")
         self.regmap = regmap
+        self.lookahead = tuple(lookahead)
         n = regmap.n_axes
         members = {"bus": In(wishbone_signature(regmap.addr_width))}
         for reg in regmap.definitions():
@@ -83,6 +101,8 @@ class RegisterBank(wiring.Component):
             elif reg.access is Access.RW:
                 members[name] = Out(_shape(reg, n), init=_init(reg, n))
                 members[name + "_wstb"] = Out(n if reg.per_axis else 1)
+                if reg.name in self.lookahead:
+                    members[name + "_next"] = Out(_shape(reg, n))
             elif reg.access is Access.WO:
                 members[name] = Out(_shape(reg, n))
             else:  # W1C
@@ -134,6 +154,20 @@ class RegisterBank(wiring.Component):
             clear = Signal(reg.width, name=f"{placed.label.lower()}_clear")
             w1c_clear[placed.address] = clear
             m.d.sync += value.eq((value & ~clear) | setv)
+
+        # lookahead: the stored value with this cycle's write merged in (per byte lane)
+        for placed in rm.registers:
+            reg = placed.register
+            if reg.name not in self.lookahead:
+                continue
+            value = self._port(placed)
+            nxt = getattr(self, port_name(reg.name) + "_next")
+            nxt = nxt[placed.axis] if placed.axis is not None else nxt
+            nxt = nxt.as_value() if isinstance(nxt, data.View) else nxt
+            hit = req & bus.we & (bus.adr == placed.address)
+            for lane in range(-(-reg.width // 8)):
+                lo, hi = 8 * lane, min(8 * lane + 8, reg.width)
+                m.d.comb += nxt[lo:hi].eq(Mux(hit & bus.sel[lane], bus.dat_w[lo:hi], value[lo:hi]))
 
         with m.If(req & bus.we):
             with m.Switch(bus.adr):

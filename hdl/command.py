@@ -25,6 +25,23 @@ class CommandPath(wiring.Component):
     ----------
     n_axes : int >= 1
         Number of axes (command words).
+    lookahead : bool, default False
+        True: the apply-point compares are made one clock early into flip-flops, from the
+        inputs below, so no 32-bit compare sits in front of the ``active`` clock enable. The
+        outputs are then the same, clock for clock, as with False, given that
+        ``phase_zero``, ``phase_plus_one_cycles`` and ``apply_delay_next_cycles`` hold what
+        their descriptions say and that ``apply_delay_cycles`` does not change in a cycle
+        with ``commit`` or the cycle before (the register bank cannot do that: a commit comes
+        at least 2 clocks after a write request ends). ``phase_cycles`` is then unused.
+
+    Lookahead inputs (only with ``lookahead=True``)
+    ------------------------------------------------
+    phase_zero : In(1)
+        ``phase_cycles == 0``.
+    phase_plus_one_cycles : In(32)
+        ``phase_cycles + 1``.
+    apply_delay_next_cycles : In(32)
+        The value ``apply_delay_cycles`` holds in the next cycle.
 
     Inputs
     ------
@@ -66,12 +83,20 @@ class CommandPath(wiring.Component):
         1 from the cycle after a commit until the cycle ``applied`` is high.
     """
 
-    def __init__(self, n_axes):
+    def __init__(self, n_axes, *, lookahead=False):
         if not isinstance(n_axes, int) or isinstance(n_axes, bool) or n_axes < 1:
             self._MustUse__silence = True  # a rejected instance is not an unused design
             raise CommandPathParameterError(f"n_axes must be an integer >= 1, not {n_axes!r}")
+        if not isinstance(lookahead, bool):
+            self._MustUse__silence = True
+            raise CommandPathParameterError(f"lookahead must be True or False, not {lookahead!r}")
         self.n_axes = n_axes
-        super().__init__({
+        self.lookahead = lookahead
+        extra = {}
+        if lookahead:
+            extra = {"phase_zero": In(1), "phase_plus_one_cycles": In(32),
+                     "apply_delay_next_cycles": In(32)}
+        super().__init__(extra | {
             "wr_en": In(1),
             "wr_axis": In(range(n_axes)),
             "wr_data": In(signed(16)),
@@ -97,9 +122,26 @@ class CommandPath(wiring.Component):
             with m.If(self.wr_en & (self.wr_axis == axis)):
                 m.d.sync += shadow[axis].eq(self.wr_data)
 
-        immediate = self.apply_delay_cycles == 0
-        at_apply_point = self.phase_cycles == self.apply_delay_cycles
-        past_apply_point = self.phase_cycles >= self.apply_delay_cycles
+        if self.lookahead:
+            # Registered one clock early. Next cycle's phase is phase + 1 unless it returns to 0,
+            # which `phase_zero` then shows; at phase 0 neither compare can hold for d >= 1, and
+            # for d = 0 both only matter behind `immediate`.
+            delay_is_zero = Signal()
+            match_next = Signal()
+            reached_next = Signal()
+            m.d.sync += [
+                delay_is_zero.eq(self.apply_delay_next_cycles == 0),
+                match_next.eq(self.phase_plus_one_cycles == self.apply_delay_next_cycles),
+                # d is stable around a commit, the only user, so the current d is the next one
+                reached_next.eq(self.phase_plus_one_cycles >= self.apply_delay_cycles),
+            ]
+            immediate = delay_is_zero
+            at_apply_point = ~self.phase_zero & match_next
+            past_apply_point = ~self.phase_zero & reached_next
+        else:
+            immediate = self.apply_delay_cycles == 0
+            at_apply_point = self.phase_cycles == self.apply_delay_cycles
+            past_apply_point = self.phase_cycles >= self.apply_delay_cycles
         apply_now = self.commit_pending & (immediate | at_apply_point)
 
         m.d.sync += self.applied.eq(apply_now)

@@ -44,6 +44,11 @@ class SampleTimebase(wiring.Component):
     irq_overrun_count : Out(16)
         Strobes that found ``irq`` still set and not being acknowledged, saturating at 65535.
         Reset-only (no clear input in the contract).
+    phase_zero : Out(1), reset 1
+        ``phase_cycles == 0``, from a flip-flop (no 32-bit NOR in front of its users).
+    phase_plus_one_cycles : Out(32), reset 1
+        ``phase_cycles + 1``, from flip-flops: the value ``phase_cycles`` takes in the next cycle
+        unless it returns to 0, so a user can compare against it one clock early.
     """
 
     period_cycles: In(32)
@@ -55,6 +60,8 @@ class SampleTimebase(wiring.Component):
     phase_cycles: Out(32)
     irq: Out(1)
     irq_overrun_count: Out(16)
+    phase_zero: Out(1, init=1)
+    phase_plus_one_cycles: Out(32, init=1)
 
     def elaborate(self, platform):
         m = Module()
@@ -62,16 +69,15 @@ class SampleTimebase(wiring.Component):
         # Last phase of the running period, latched on its strobe; init 1 = a 2-cycle period,
         # and always >= 1 so the strobe cycle (phase 0) can never look like a wrap.
         last_phase = Signal(32, init=1)
-        at_zero = Signal(init=1)  # register mirror of phase_cycles == 0, avoids a 32-bit NOR
+        at_zero = self.phase_zero  # register mirror of phase_cycles == 0, avoids a 32-bit NOR
+        plus_one = self.phase_plus_one_cycles  # the one incrementer; phase_cycles copies it
 
         m.d.comb += self.strobe.eq(self.enable & at_zero)
 
-        with m.If(~self.enable):
-            m.d.sync += [self.phase_cycles.eq(0), at_zero.eq(1)]
-        with m.Elif(self.phase_cycles == last_phase):
-            m.d.sync += [self.phase_cycles.eq(0), at_zero.eq(1)]
+        with m.If(~self.enable | (self.phase_cycles == last_phase)):
+            m.d.sync += [self.phase_cycles.eq(0), at_zero.eq(1), plus_one.eq(1)]
         with m.Else():
-            m.d.sync += [self.phase_cycles.eq(self.phase_cycles + 1), at_zero.eq(0)]
+            m.d.sync += [self.phase_cycles.eq(plus_one), at_zero.eq(0), plus_one.eq(plus_one + 1)]
 
         with m.If(self.strobe):
             short = self.period_cycles[1:] == 0  # period 0 or 1

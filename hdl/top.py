@@ -96,10 +96,11 @@ class ServoCore(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         rm, n = self.regmap, self.n_axes
-        m.submodules.bank = bank = RegisterBank(rm)
+        m.submodules.bank = bank = RegisterBank(rm, lookahead=("APPLY_DELAY_CYCLES",))
         wiring.connect(m, wiring.flipped(self.bus), bank.bus)
         m.submodules.timebase = tb = SampleTimebase()
-        m.submodules.command = cmd = CommandPath(n)
+        # lookahead: the apply-point compares come from flip-flops (UP5K Fmax), same behaviour
+        m.submodules.command = cmd = CommandPath(n, lookahead=True)
         m.submodules.safety = saf = SafetyMonitor()
         decs = []
         for i in range(n):
@@ -134,6 +135,9 @@ class ServoCore(wiring.Component):
             cmd.seq.eq(tb.seq),
             cmd.phase_cycles.eq(tb.phase_cycles),
             cmd.apply_delay_cycles.eq(bank.apply_delay_cycles),
+            cmd.phase_zero.eq(tb.phase_zero),
+            cmd.phase_plus_one_cycles.eq(tb.phase_plus_one_cycles),
+            cmd.apply_delay_next_cycles.eq(bank.apply_delay_cycles_next),
         ]
 
         m.d.comb += [

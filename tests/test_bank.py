@@ -261,3 +261,32 @@ def test_bank_rejects_something_that_is_not_a_register_map():
 def test_wishbone_signature_rejects_zero_address_width():
     with pytest.raises(ValueError, match="addr_width must be a positive integer, not 0"):
         wishbone_signature(0)
+
+
+def test_lookahead_port_shows_the_value_the_register_holds_in_the_next_cycle(regmap):
+    rng = random.Random(5)
+    bank = RegisterBank(regmap, lookahead=("APPLY_DELAY_CYCLES", "FILTER_CYCLES"))
+    delay_adr = next(p.address for p in regmap.registers if p.name == "APPLY_DELAY_CYCLES")
+    filter_adr = {p.axis: p.address for p in regmap.registers if p.name == "FILTER_CYCLES"}
+    pairs = []
+
+    async def tb(ctx):
+        for _ in range(300):
+            adr = rng.choice([delay_adr, filter_adr[1], rng.randrange(64)])
+            ctx.set(bank.bus.adr, adr), ctx.set(bank.bus.dat_w, rng.getrandbits(32))
+            ctx.set(bank.bus.sel, rng.randrange(16)), ctx.set(bank.bus.we, rng.randrange(2))
+            active = rng.randrange(2)
+            ctx.set(bank.bus.cyc, active), ctx.set(bank.bus.stb, active)
+            before = (ctx.get(bank.apply_delay_cycles_next), ctx.get(bank.filter_cycles_next[1]))
+            await ctx.tick()
+            pairs.append((before, (ctx.get(bank.apply_delay_cycles), ctx.get(bank.filter_cycles[1]))))
+
+    _run(bank, tb)
+    assert all(nxt == now for nxt, now in pairs)
+    assert len({now[0] for _, now in pairs}) > 10  # the register did change, often
+
+
+@pytest.mark.parametrize("name", ["STATUS", "TRIGGER", "NO_SUCH_REGISTER"])
+def test_lookahead_of_a_register_that_is_not_rw_is_a_one_line_error(regmap, name):
+    with pytest.raises(ValueError, match=rf"^lookahead needs RW register names, not '{name}'$"):
+        RegisterBank(regmap, lookahead=(name,))

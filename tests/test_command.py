@@ -260,3 +260,52 @@ def test_late_commit_count_saturates_at_65535():
     sim.add_clock(1e-6)
     sim.add_testbench(testbench)
     sim.run()
+
+
+def test_lookahead_mode_matches_the_model_clock_for_clock_with_delay_changes_and_phase_resets():
+    # A timebase-like phase (enable gaps, periods changing at strobes) and delays written at
+    # random, never in a commit cycle or the one before (the register bank cannot do that).
+    rng = random.Random(3)
+    n_axes, n_cycles = 2, 3000
+    delays = [0]
+    for _ in range(n_cycles):
+        delays.append(rng.choice([0, 1, 2, 5, 9, 13, 40]) if rng.random() < 0.03 else delays[-1])
+    inputs, phase, last, seq = [], 0, 1, 0
+    for cycle in range(n_cycles):
+        enable = rng.random() < 0.95
+        commit = int(rng.random() < 0.08 and delays[cycle] == delays[cycle - 1] == delays[max(cycle - 2, 0)])
+        inputs.append({"wr_en": int(rng.random() < 0.5), "wr_axis": rng.randrange(2),
+                       "wr_data": rng.randrange(-2**15, 2**15), "commit": commit, "seq": seq,
+                       "phase_cycles": phase, "apply_delay_cycles": delays[cycle]})
+        strobe = enable and phase == 0
+        if strobe:
+            last, seq = rng.choice([2, 3, 6, 10, 14]) - 1, seq + 1
+        phase = 0 if not enable or phase == last else phase + 1
+    extra = [{"phase_zero": int(e["phase_cycles"] == 0), "phase_plus_one_cycles": e["phase_cycles"] + 1,
+              "apply_delay_next_cycles": delays[c + 1]} for c, e in enumerate(inputs)]
+
+    dut = CommandPath(n_axes, lookahead=True)
+    trace = []
+
+    async def testbench(ctx):
+        for entry, more in zip(inputs, extra):
+            for name, value in (entry | more).items():
+                ctx.set(getattr(dut, name), value)
+            out = {name: ctx.get(getattr(dut, name)) for name in SCALARS}
+            out["active"] = [ctx.get(dut.active)[i] for i in range(n_axes)]
+            trace.append(out)
+            await ctx.tick()
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-6)
+    sim.add_testbench(testbench)
+    sim.run()
+    model = CommandModel(n_axes)
+    assert trace == [model.cycle(**entry) for entry in inputs]
+    assert trace == run_cycles(n_axes, lambda c: inputs[c], n_cycles)  # and the plain mode
+    assert sum(out["applied"] for out in trace) > 50 and trace[-1]["late_commit_count"] > 20
+
+
+def test_lookahead_must_be_a_bool():
+    with pytest.raises(CommandPathParameterError, match=r"^lookahead must be True or False, not 1$"):
+        CommandPath(1, lookahead=1)

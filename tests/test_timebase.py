@@ -147,3 +147,26 @@ def test_overrun_count_saturates_at_65535():
     sim.add_clock(1e-6)
     sim.add_testbench(testbench)
     sim.run()
+
+
+def test_phase_zero_and_phase_plus_one_mirror_phase_through_enable_gaps_and_period_changes():
+    rng = random.Random(11)
+    stimuli = [{"enable": int(rng.random() < 0.9), "period_cycles": rng.choice([0, 1, 2, 3, 7, 12])}
+               for _ in range(600)]
+    dut = SampleTimebase()
+    seen = []
+
+    async def testbench(ctx):
+        for entry in stimuli:
+            for name, value in entry.items():
+                ctx.set(getattr(dut, name), value)
+            seen.append((ctx.get(dut.phase_cycles), ctx.get(dut.phase_zero),
+                         ctx.get(dut.phase_plus_one_cycles)))
+            await ctx.tick()
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-6)
+    sim.add_testbench(testbench)
+    sim.run()
+    assert all(zero == (phase == 0) and plus_one == phase + 1 for phase, zero, plus_one in seen)
+    assert sum(zero for _, zero, _ in seen) > 100 and max(phase for phase, _, _ in seen) >= 10
