@@ -5,7 +5,7 @@ from amaranth.lib import wiring
 from amaranth.lib.cdc import FFSynchronizer
 from amaranth.lib.wiring import In, Out
 
-__all__ = ["SafetyMonitor", "ESTOP_RESPONSE_CYCLES", "WATCHDOG_RESPONSE_CYCLES"]
+__all__ = ["SafetyMonitor", "SafetyParameterError", "ESTOP_RESPONSE_CYCLES", "WATCHDOG_RESPONSE_CYCLES"]
 
 #: Cycles from the cycle in which ``estop_n`` reads 0 (set before the clock edge) to the first
 #: cycle with ``safe`` = 1: the 2-FF synchroniser. An asynchronous fall adds < 1 clock of phase.
@@ -16,6 +16,10 @@ ESTOP_RESPONSE_CYCLES = 2
 WATCHDOG_RESPONSE_CYCLES = 1
 
 _U16_MAX = (1 << 16) - 1
+
+
+class SafetyParameterError(ValueError):
+    """A :class:`SafetyMonitor` constructor argument out of range."""
 
 
 class SafetyMonitor(wiring.Component):
@@ -59,20 +63,30 @@ class SafetyMonitor(wiring.Component):
     fault_seq : Out(32)
         ``seq`` when the first fault since the last fault-free cycle was recorded (the edge
         that sets its flag). For a watchdog trip that is the number of the tripping strobe.
+
+    Parameters
+    ----------
+    lookahead : bool, default False
+        True: the watchdog compare ``missed >= N`` is made one clock early into a flip-flop,
+        from ``watchdog_strobes_next: In(16)`` (the value ``watchdog_strobes`` holds in the
+        next cycle, e.g. the register bank's lookahead port). The outputs are the same, clock
+        for clock, as with False when that input is what it says.
     """
 
-    strobe: In(1)
-    applied: In(1)
-    seq: In(32)
-    watchdog_strobes: In(16)
-    estop_n: In(1)
-    clear: In(1)
-
-    safe: Out(1)
-    drive_enable: Out(1)
-    fault_watchdog: Out(1)
-    fault_estop: Out(1)
-    fault_seq: Out(32)
+    def __init__(self, *, lookahead=False):
+        if not isinstance(lookahead, bool):
+            self._MustUse__silence = True  # a rejected instance is not an unused design
+            raise SafetyParameterError(f"lookahead must be True or False, not {lookahead!r}")
+        self.lookahead = lookahead
+        members = {
+            "strobe": In(1), "applied": In(1), "seq": In(32), "watchdog_strobes": In(16),
+            "estop_n": In(1), "clear": In(1),
+            "safe": Out(1), "drive_enable": Out(1), "fault_watchdog": Out(1),
+            "fault_estop": Out(1), "fault_seq": Out(32),
+        }
+        if lookahead:
+            members["watchdog_strobes_next"] = In(16)
+        super().__init__(members)
 
     def elaborate(self, platform):
         m = Module()
@@ -88,10 +102,13 @@ class SafetyMonitor(wiring.Component):
         fed = Signal(init=1)
         wd_on = self.watchdog_strobes != 0
 
+        missed_next = Signal(16)
+        m.d.comb += missed_next.eq(missed)
         with m.If(~wd_on | self.applied):
-            m.d.sync += missed.eq(0)
+            m.d.comb += missed_next.eq(0)
         with m.Elif(self.strobe & ~fed & (missed != _U16_MAX)):
-            m.d.sync += missed.eq(missed + 1)
+            m.d.comb += missed_next.eq(missed + 1)
+        m.d.sync += missed.eq(missed_next)
 
         with m.If(~wd_on):
             m.d.sync += fed.eq(1)
@@ -100,7 +117,13 @@ class SafetyMonitor(wiring.Component):
         with m.Elif(self.applied):
             m.d.sync += fed.eq(1)
 
-        wd_cause = wd_on & (missed >= self.watchdog_strobes)
+        if self.lookahead:
+            # reset 0 is exact: missed resets to 0 and 0 >= N only for N = 0 (watchdog off)
+            wd_cause = Signal()
+            n_next = self.watchdog_strobes_next
+            m.d.sync += wd_cause.eq((n_next != 0) & (missed_next >= n_next))
+        else:
+            wd_cause = wd_on & (missed >= self.watchdog_strobes)
         estop_cause = ~estop_n_sync
 
         any_fault = self.fault_watchdog | self.fault_estop

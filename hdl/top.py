@@ -96,12 +96,12 @@ class ServoCore(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         rm, n = self.regmap, self.n_axes
-        m.submodules.bank = bank = RegisterBank(rm, lookahead=("APPLY_DELAY_CYCLES",))
+        m.submodules.bank = bank = RegisterBank(rm, lookahead=("APPLY_DELAY_CYCLES", "WATCHDOG_STROBES"))
         wiring.connect(m, wiring.flipped(self.bus), bank.bus)
         m.submodules.timebase = tb = SampleTimebase()
         # lookahead: the apply-point compares come from flip-flops (UP5K Fmax), same behaviour
         m.submodules.command = cmd = CommandPath(n, lookahead=True)
-        m.submodules.safety = saf = SafetyMonitor()
+        m.submodules.safety = saf = SafetyMonitor(lookahead=True)
         decs = []
         for i in range(n):
             dec = QuadratureDecoder()
@@ -145,6 +145,7 @@ class ServoCore(wiring.Component):
             saf.applied.eq(cmd.applied),
             saf.seq.eq(tb.seq),
             saf.watchdog_strobes.eq(bank.watchdog_strobes),
+            saf.watchdog_strobes_next.eq(bank.watchdog_strobes_next),
             saf.estop_n.eq(self.estop_n),
             saf.clear.eq(clear_faults),
             self.drive_enable.eq(saf.drive_enable),

@@ -214,3 +214,42 @@ def test_missed_period_count_saturates_so_a_long_outage_never_releases_the_watch
     sim.add_clock(1e-6)
     sim.add_testbench(testbench)
     sim.run()
+
+
+def test_lookahead_mode_matches_the_cycle_model_with_watchdog_strobes_changing_at_random():
+    rng = random.Random(17)
+    n_cycles = 3000
+    limits = [3]
+    for _ in range(n_cycles):
+        limits.append(rng.choice([0, 1, 2, 3, 5]) if rng.random() < 0.01 else limits[-1])
+    inputs, estop_n = [], 1
+    for cycle in range(n_cycles):
+        if rng.random() < 0.005:
+            estop_n ^= 1
+        inputs.append(timebase_inputs(cycle) | {
+            "applied": int(rng.random() < 0.04), "watchdog_strobes": limits[cycle],
+            "estop_n": estop_n, "clear": int(rng.random() < 0.05)})
+
+    dut = SafetyMonitor(lookahead=True)
+    trace = []
+
+    async def testbench(ctx):
+        for cycle, entry in enumerate(inputs):
+            for name, value in (entry | {"watchdog_strobes_next": limits[cycle + 1]}).items():
+                ctx.set(getattr(dut, name), value)
+            trace.append({name: ctx.get(getattr(dut, name)) for name in OUTPUTS})
+            await ctx.tick()
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-6)
+    sim.add_testbench(testbench)
+    sim.run()
+    model = SafetyModel()
+    assert trace == [model.cycle(**entry) for entry in inputs]
+    rises = sum(1 for a, b in zip(trace, trace[1:]) if b["fault_watchdog"] and not a["fault_watchdog"])
+    assert rises >= 3
+
+
+def test_lookahead_must_be_a_bool():
+    with pytest.raises(ValueError, match=r"^lookahead must be True or False, not 'yes'$"):
+        SafetyMonitor(lookahead="yes")
