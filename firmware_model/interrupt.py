@@ -114,13 +114,16 @@ class ServoFirmware:
     ``apply_delay_cycles`` (APPLY_DELAY_CYCLES written at configuration; 0 = immediate),
     ``watchdog_strobes`` (WATCHDOG_STROBES); ``encoder_check_period`` (>= 1 strobes): how often
     the interrupt reads the ENC_ERRORS counters (housekeeping; the counters saturate, nothing is
-    lost between reads). ``strict``: raise on a missed deadline.
+    lost between reads). ``strict``: raise on a missed deadline. ``isr_extra_dsp_cycles``
+    (fault injection): strobe -> extra DSP cycles (>= 0) the interrupt of that strobe spends after
+    its controller steps, before the command writes (a DSP that misses its deadline).
     """
 
     def __init__(self, regmap: RegisterMap, timebase: TimeBase, target: Target,
                  controllers: list[AxisController], reference, home_counts=None, *,
                  apply_delay_cycles: int = 2500, watchdog_strobes: int = 10,
-                 encoder_check_period: int = 10, strict: bool = False) -> None:
+                 encoder_check_period: int = 10, strict: bool = False,
+                 isr_extra_dsp_cycles=None) -> None:
         n = regmap.n_axes
         if len(controllers) != n:
             raise FirmwareError(f"controllers must be one per axis ({n}), not {len(controllers)}")
@@ -132,6 +135,13 @@ class ServoFirmware:
             lo = 1 if name == "encoder_check_period" else 0
             if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
                 raise FirmwareError(f"{name} must be an integer in {lo}..{hi}, not {v!r}")
+        extra = dict(isr_extra_dsp_cycles or {})
+        for k, v in extra.items():
+            if isinstance(k, bool) or not isinstance(k, int) or k < 0:
+                raise FirmwareError(f"isr_extra_dsp_cycles strobe must be an integer >= 0, not {k!r}")
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise FirmwareError(f"isr_extra_dsp_cycles[{k}] must be an integer >= 0, not {v!r}")
+        self.isr_extra_dsp_cycles = extra
         self.regmap = regmap
         self.timebase = timebase
         self.target = target
@@ -203,6 +213,9 @@ class ServoFirmware:
             if not COMMAND_MIN <= cmd <= COMMAND_MAX:
                 raise FirmwareError(f"axis {i} controller returned command {cmd}, outside the SQ1.15 word")
             commands.append(cmd)
+        extra = self.isr_extra_dsp_cycles.get(k)
+        if extra:
+            bus.compute_cycles(extra)
         for i, cmd in enumerate(commands):
             yield bus.write("COMMAND", cmd, axis=i)
         commit = bus.write("TRIGGER", bus.pack("TRIGGER", irq_ack=1, commit=1))

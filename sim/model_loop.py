@@ -218,11 +218,12 @@ def run_model_with(exp: Experiment, controller: str, params: RobotParams, *, fpg
                    apply_delay_cycles: int = DEFAULT_APPLY_DELAY_CYCLES, filter_cycles: int = 3,
                    watchdog_strobes: int = 10, reference_source: str = "stream",
                    stop_after_strobes: int | None = None, modules=None, strict: bool = False,
-                   instrument: bool = False, progress=None) -> Run:
+                   instrument: bool = False, progress=None, isr_extra_dsp_cycles=None) -> Run:
     """The bit-true loop with every part chosen: ``fpga_factory(regmap, start_pins) -> FpgaPort``;
     ``target`` the DSP; ``reference_source`` "stream" (host link) or "stored" (DSP RAM);
     ``stop_after_strobes``: the firmware stops servicing interrupts after that many (watchdog
-    test); ``instrument``: run the controllers' instrumented (bit-identical, slower) steps and
+    test); ``isr_extra_dsp_cycles``: strobe -> extra DSP cycles of that interrupt (a missed
+    deadline, see ``ServoFirmware``); ``instrument``: run the controllers' instrumented (bit-identical, slower) steps and
     report every site's range (``meta["overflows"]``: site -> (wraps, saturations) for sites with
     any, ``meta["range_report"]``). Returns a :class:`Run` with ``backend="model"``; ``meta`` holds ``dsp_cycles``
     (per interrupt), ``cpu_load`` (per interrupt), ``missed_deadlines`` (list of one-line
@@ -250,7 +251,7 @@ def run_model_with(exp: Experiment, controller: str, params: RobotParams, *, fpg
     source = StreamedReference(samples) if reference_source == "stream" else StoredReference(samples)
     fw = ServoFirmware(regmap, tb, target, axes, source, home_counts=counts,
                        apply_delay_cycles=apply_delay_cycles, watchdog_strobes=watchdog_strobes,
-                       strict=strict)
+                       strict=strict, isr_extra_dsp_cycles=isr_extra_dsp_cycles)
     fpga = fpga_factory(regmap, [pin_levels(c) for c in counts])
 
     def access(tx: Transaction):

@@ -94,7 +94,8 @@ def loop_setup(job: dict):
         else StoredReference(samples)
     fw = ServoFirmware(regmap, tb, target, axes, source, home_counts=counts,
                        apply_delay_cycles=job.get("apply_delay_cycles", model_loop.DEFAULT_APPLY_DELAY_CYCLES),
-                       watchdog_strobes=job.get("watchdog_strobes", 10))
+                       watchdog_strobes=job.get("watchdog_strobes", 10),
+                       isr_extra_dsp_cycles={int(k): v for k, v in (job.get("isr_extra_dsp_cycles") or {}).items()})
     return {"exp": exp, "params": params, "timebase": tb, "regmap": regmap, "plant": plant,
             "counts0": counts, "ref": ref, "firmware": fw, "source": source, "target": target}
 
@@ -331,7 +332,8 @@ def run_cosim(experiment: str, controller: str, *, simulator: str = "icarus",
     ``duration_s`` shortens the experiment; ``config`` a robot TOML; ``out_dir`` the test folder
     (default: a fresh temporary one); ``waves`` writes ``waves.fst`` there; ``fault`` a fault
     scenario of :mod:`deltaservo.sim.cosim.faults`; ``loop_options``: ``apply_delay_cycles``,
-    ``watchdog_strobes``, ``filter_cycles``, ``reference_source`` (as in ``run_model_with``).
+    ``watchdog_strobes``, ``filter_cycles``, ``reference_source``, ``isr_extra_dsp_cycles`` (as in
+    ``run_model_with``).
     """
     import tempfile
 
@@ -342,7 +344,8 @@ def run_cosim(experiment: str, controller: str, *, simulator: str = "icarus",
     exp = _experiment(experiment, duration_s)
     if controller not in ctl.CONTROLLERS:
         raise CosimJobError(f"unknown controller {controller!r}; choose from {', '.join(ctl.CONTROLLERS)}")
-    known = {"apply_delay_cycles", "watchdog_strobes", "filter_cycles", "reference_source"}
+    known = {"apply_delay_cycles", "watchdog_strobes", "filter_cycles", "reference_source",
+             "isr_extra_dsp_cycles"}
     for key in loop_options:
         if key not in known:
             raise CosimJobError(f"unknown loop option {key!r}; choose from {', '.join(sorted(known))}")
