@@ -97,3 +97,27 @@ async def dac_commits(dut):
                         "stats": tb.dac_stats()})
     await tb.wait_cycle(tb.cycle() + 2)
     _done({"records": records})
+
+
+@cocotb.test()
+async def pwm_duty(dut):
+    """Command sets committed in immediate mode; the PWM accumulators over whole periods."""
+    job, rm, tb, bus = _setup(dut)
+    await tb.start()
+    records = []
+    top = await bus.read("PWM_TOP_CYCLES")
+    window = job["periods"] * 2 * top
+    for cmds in job["sets"]:
+        for i, c in enumerate(cmds):
+            await bus.write("COMMAND", c & 0xFFFF, i)
+        commit = bus.free_cycle
+        await bus.write("TRIGGER", bus.field_value("TRIGGER", commit=1), cycle=commit)
+        start = commit + job["settle_cycles"]
+        await tb.wait_cycle(start)
+        acc0 = tb.pwm_accumulators()
+        await tb.wait_cycle(start + window)
+        acc1 = tb.pwm_accumulators()
+        records.append({"commands": cmds, "window_cycles": window,
+                        "high_cycles": [b - a for a, b in zip(acc0, acc1)]})
+    await tb.wait_cycle(tb.cycle() + 2)
+    _done({"top": top, "records": records})

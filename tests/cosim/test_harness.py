@@ -61,3 +61,26 @@ def test_encoder_emulator_snapshot_equals_target_at_every_strobe(icarus_dac, tmp
             t_n = res["t0"] + n * window
             assert r["age"][axis] == t_n - edges[-1] - latency
             assert r["period"][axis] == edges[-1] - edges[-2]
+
+
+def test_pwm_high_time_over_whole_periods_equals_the_compare_of_the_duty_fraction(cosim_cache, tmp_path):
+    from math import floor
+
+    from deltaservo.hdl.formats import pwm_duty_fraction
+    from deltaservo.hdl.regmap import build_register_map
+
+    b = build(BuildConfig(output="pwm", simulator="icarus"), cosim_cache)
+    sets = [[0, 32767, -32768], [16384, -16384, 1], [-1, 12345, -23456], [100, -7, 32000]]
+    periods = 4
+    top = build_register_map(3, b.config.clk_hz, "pwm").definition("PWM_TOP_CYCLES").reset
+    # a new duty reaches the pins within 3·top + 2 clocks (hdl/pwm.py); the bus adds a few
+    res = b.run("tb_open_loop", tmp_path, {"sets": sets, "periods": periods, "settle_cycles": 3 * top + 10},
+                testcase="pwm_duty")
+    assert res["top"] == top
+    for r in res["records"]:
+        assert r["window_cycles"] == periods * 2 * top
+        for cmd, high in zip(r["commands"], r["high_cycles"]):
+            duty, direction = pwm_duty_fraction(cmd)
+            # compare c = floor(duty·top), high 2·c clocks per period, counted -1 per clock with DIR 1
+            assert high == (-1 if direction else 1) * periods * 2 * floor(duty * top)
+            assert abs(abs(high) / r["window_cycles"] - duty) < 1 / top
