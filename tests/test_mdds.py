@@ -9,33 +9,13 @@ import pytest
 
 from deltaservo.dsp import mdds, tdc
 from deltaservo.dsp.control import ControlParamError, Reference
+from zoh_servo import ZohServo
 
 A_1_S = 53.5  # control.md's joint near home
 B = 50.8
 H_S = 1e-3
 C1 = 20.0
 COUNTS_PER_RAD = 400_000 / (2.0 * math.pi)
-
-
-class ZohServo:
-    """Exact ZOH discretisation of θ̈ = -a·θ̇ + b·(u + d_v): constant u over each sample."""
-
-    def __init__(self, a, b, h, d_v=0.0):
-        self.a, self.b, self.h, self.d_v = a, b, h, d_v
-        self.theta = 0.0
-        self.omega = 0.0
-
-    def step(self, u_v):
-        a, h = self.a, self.h
-        acc = self.b * (u_v + self.d_v)
-        if a == 0.0:
-            self.theta += self.omega * h + 0.5 * acc * h * h
-            self.omega += acc * h
-            return
-        phi = math.exp(-a * h)
-        w_inf = acc / a
-        self.theta += w_inf * h + (self.omega - w_inf) * (1.0 - phi) / a
-        self.omega = w_inf + (self.omega - w_inf) * phi
 
 
 def run(module, params, target_rad, n, *, quantise=False, d_v=0.0):

@@ -8,27 +8,12 @@ import pytest
 
 from deltaservo.dsp import pid
 from deltaservo.dsp.control import ControlParamError, Reference
+from zoh_servo import ZohServo
 
 A_1_S = 53.5
 B = 50.8
 H_S = 1e-3
 COUNTS_PER_RAD = 400_000 / (2.0 * math.pi)
-
-
-class ZohServo:
-    """Exact ZOH discretisation of θ̈ = -a·θ̇ + b·(u + d_v)."""
-
-    def __init__(self, a, b, h, d_v=0.0):
-        self.a, self.b, self.h, self.d_v = a, b, h, d_v
-        self.theta = 0.0
-        self.omega = 0.0
-
-    def step(self, u_v):
-        a, h = self.a, self.h
-        w_inf = self.b * (u_v + self.d_v) / a
-        phi = math.exp(-a * h)
-        self.theta += w_inf * h + (self.omega - w_inf) * (1.0 - phi) / a
-        self.omega = w_inf + (self.omega - w_inf) * phi
 
 
 def run(params, reference, n, *, d_v=0.0, quantise=True):
