@@ -4,6 +4,10 @@ from __future__ import annotations
 
 __all__ = ["HELP", "add_arguments", "run"]
 
+
+class _CosimFailed(ValueError):
+    """The co-simulation failed (reported by the CLI as one line)."""
+
 HELP = "co-simulate an experiment on the generated Verilog (Icarus or Verilator) with the firmware model and the robot"
 
 
@@ -13,7 +17,9 @@ def add_arguments(parser):
     parser.add_argument("--sim", default="verilator", choices=["icarus", "verilator"],
                         help="simulator (default: %(default)s)")
     parser.add_argument("--duration", type=float, metavar="S", help="simulated seconds (default: the whole experiment)")
-    parser.add_argument("--waves", action="store_true", help="write waves.fst (GTKWave or Surfer) into the output folder")
+    parser.add_argument("--waves", action="store_true",
+                        help="write waves.fst (GTKWave or Surfer) into the output folder (see docs/cosim.md for sizes)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--compare", action="store_true", help="also run the model backend and compare sample for sample")
     parser.add_argument("--config", metavar="FILE", help="robot parameters (TOML, see docs/robot.md)")
     parser.add_argument("--out", default="out/cosim", metavar="DIR", help="output folder (default: %(default)s)")
@@ -23,15 +29,32 @@ def run(args) -> int:
     import pathlib
 
     from deltaservo.sim import report
+    from deltaservo.sim.cosim.build import CosimError
     from deltaservo.sim.cosim.closed_loop import run_cosim
     from deltaservo.sim.params import RobotParams, load_params
 
     params = load_params(args.config) if args.config else RobotParams()
     out = pathlib.Path(args.out) / args.name
     out.mkdir(parents=True, exist_ok=True)
-    print(f"co-simulating {args.name}/{args.controller} on {args.sim} (progress in {out / 'sim.log'}) ...")
-    r = run_cosim(args.name, args.controller, simulator=args.sim, duration_s=args.duration,
-                  config=args.config, out_dir=out, waves=args.waves)
+    print(f"co-simulating {args.name}/{args.controller} on {args.sim} (log: {out / 'sim.log'}) ...")
+    bar = None
+    progress = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        def progress(done_s, total_s):
+            nonlocal bar
+            if bar is None:  # the first report: the build and configuration are over
+                bar = tqdm(total=round(total_s * 1000), unit="ms", desc="simulated", leave=True)
+            bar.update(round(done_s * 1000) - bar.n)
+    try:
+        r = run_cosim(args.name, args.controller, simulator=args.sim, duration_s=args.duration,
+                      config=args.config, out_dir=out, waves=args.waves, progress=progress)
+    except CosimError as exc:  # the simulation failed: one line, the log has the rest
+        raise _CosimFailed(str(exc)) from None
+    finally:
+        if bar is not None:
+            bar.close()
     m = r.meta
     report.write_csv(r, out / f"{args.controller}_cosim.csv")
     try:
@@ -60,6 +83,8 @@ def run(args) -> int:
         if not same:
             return 1
     if args.waves:
-        print(f"waves: {out / 'waves.fst'}")
+        w = out / "waves.fst"
+        size = w.stat().st_size if w.is_file() else 0
+        print(f"waves: {w} ({size / 1e6:.1f} MB, {size / 1e3 / max(r.t_s.size, 1):.0f} kB per simulated ms)")
     print(f"wrote {out}/")
     return 0

@@ -22,9 +22,11 @@ in a simulator process, and returns a :class:`~deltaservo.sim.experiments.Run` w
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
+import threading
 import time
 import traceback
 from pathlib import Path
@@ -33,7 +35,28 @@ import numpy as np
 
 from deltaservo.sim.cosim.build import JOB_FILE, RESULT_FILE
 
-__all__ = ["CosimJobError", "run_cosim", "cosim_job", "loop_setup", "closed_loop"]
+__all__ = ["CosimJobError", "run_cosim", "cosim_job", "loop_setup", "closed_loop", "PROGRESS_FILE",
+           "read_progress"]
+
+#: written by the test body every PROGRESS_EVERY strobes: "strobes_done strobes_total"
+PROGRESS_FILE = "cosim_progress"
+PROGRESS_EVERY = 10
+
+
+def _write_progress(done: int, total: int) -> None:
+    tmp = Path(PROGRESS_FILE + ".tmp")
+    tmp.write_text(f"{done} {total}\n")
+    tmp.replace(PROGRESS_FILE)  # atomic: the host never reads half a line
+
+
+def read_progress(folder) -> tuple[int, int] | None:
+    """``(strobes done, strobes total)`` of a running co-simulation in ``folder`` (None before
+    the first report)."""
+    try:
+        done, total = (int(x) for x in (Path(folder) / PROGRESS_FILE).read_text().split())
+    except (FileNotFoundError, ValueError):
+        return None
+    return done, total
 
 
 class CosimJobError(ValueError):
@@ -208,6 +231,8 @@ async def closed_loop(dut, job: dict, hooks=None) -> dict:
                 if not tb.irq():
                     drv.irq_low_at_isr.append(k)
             results.append(await drv.run(fw.interrupt(k), on_first=check_irq))
+            if k % PROGRESS_EVERY == PROGRESS_EVERY - 1 or k == n_samples - 1:
+                _write_progress(k + 1, n_samples)
 
     ptask = cocotb.start_soon(plant_task())
     await firmware_task()
@@ -325,13 +350,16 @@ if _cocotb is not None:
 # --- host side ----------------------------------------------------------------------------------
 def run_cosim(experiment: str, controller: str, *, simulator: str = "icarus",
               duration_s: float | None = None, config: str | None = None, out_dir=None,
-              waves: bool = False, fault: dict | None = None, cache_dir=None, **loop_options):
+              waves: bool = False, fault: dict | None = None, cache_dir=None, progress=None,
+              **loop_options):
     """Run ``experiment`` with ``controller`` in co-simulation and return its
     :class:`~deltaservo.sim.experiments.Run` (``backend="cosim"``).
 
     ``duration_s`` shortens the experiment; ``config`` a robot TOML; ``out_dir`` the test folder
     (default: a fresh temporary one); ``waves`` writes ``waves.fst`` there; ``fault`` a fault
-    scenario of :mod:`deltaservo.sim.cosim.faults`; ``loop_options``: ``apply_delay_cycles``,
+    scenario of :mod:`deltaservo.sim.cosim.faults`; ``progress(done_s, total_s)`` is called about
+    twice a second from a helper thread with the simulated seconds done (polled from the test
+    body's :data:`PROGRESS_FILE`); ``loop_options``: ``apply_delay_cycles``,
     ``watchdog_strobes``, ``filter_cycles``, ``reference_source``, ``isr_extra_dsp_cycles`` (as in
     ``run_model_with``).
     """
@@ -357,8 +385,33 @@ def run_cosim(experiment: str, controller: str, *, simulator: str = "icarus",
     job = {"experiment": experiment, "controller": controller, "duration_s": duration_s,
            "config": str(Path(config).absolute()) if config else None, "fault": fault, **loop_options}
     t_wall = time.perf_counter()
-    res = b.run("deltaservo.sim.cosim.closed_loop", folder, job,
-                waves_path=folder / "waves.fst" if waves else None)
+    with contextlib.suppress(FileNotFoundError):
+        (folder / PROGRESS_FILE).unlink()
+    stop = threading.Event()
+    poller = None
+    if progress is not None:
+        rate = float(_params(config).timing.control_rate_hz)
+
+        def poll():
+            last = None
+            while not stop.wait(0.5):
+                p = read_progress(folder)
+                if p is not None and p != last:
+                    progress(p[0] / rate, p[1] / rate)
+                    last = p
+        poller = threading.Thread(target=poll, daemon=True)
+        poller.start()
+    try:
+        res = b.run("deltaservo.sim.cosim.closed_loop", folder, job,
+                    waves_path=folder / "waves.fst" if waves else None)
+    finally:
+        stop.set()
+        if poller is not None:
+            poller.join()
+    if progress is not None:
+        p = read_progress(folder)
+        if p is not None:
+            progress(p[0] / rate, p[1] / rate)
     wall = time.perf_counter() - t_wall
     ref = reference_track(exp, params)
     counts = np.asarray(res["counts"], dtype=np.int64)

@@ -1,7 +1,8 @@
 """Closed loop in co-simulation against the bit-true model backend: sample for sample.
 
 Both loops share the firmware model, plant, controllers and time base; only the FPGA differs
-(generated Verilog in Verilator here, ``deltaservo.hdl.model`` there). So every latched count,
+(generated Verilog in Icarus, or Verilator with ``DELTASERVO_COSIM_SIM=verilator``, here;
+``deltaservo.hdl.model`` there). So every latched count,
 every command the interrupt computed, every voltage the plant received at each boundary and every
 interrupt's DSP cycle count must be identical; a difference is a bug in one of the two FPGAs
 or in this harness.
@@ -18,7 +19,9 @@ from deltaservo.sim.experiments import EXPERIMENTS
 from deltaservo.sim.model_loop import HdlModelPort, run_model_with
 from deltaservo.sim.params import RobotParams
 
-pytestmark = [pytest.mark.cosim, pytest.mark.xdist_group("cosim")]
+# one xdist group per experiment: `make test` (-n 2 --dist loadgroup) runs the long loops on both
+# workers (builds are shared safely under a file lock)
+pytestmark = [pytest.mark.cosim]
 
 WINDOW_S = 0.05
 
@@ -52,9 +55,11 @@ def _controllers():
 
 
 @pytest.mark.parametrize("controller", _controllers())
-@pytest.mark.parametrize("experiment", ["step", "trajectory"])
-def test_closed_loop_matches_the_model_backend_bit_for_bit(experiment, controller, tmp_path, cosim_cache):
-    cos = run_cosim(experiment, controller, simulator="verilator", duration_s=WINDOW_S,
+@pytest.mark.parametrize("experiment", [pytest.param("step", marks=pytest.mark.xdist_group("cosim-step")),
+                                        pytest.param("trajectory", marks=pytest.mark.xdist_group("cosim-traj"))])
+def test_closed_loop_matches_the_model_backend_bit_for_bit(experiment, controller, tmp_path, cosim_cache,
+                                                           cosim_sim):
+    cos = run_cosim(experiment, controller, simulator=cosim_sim, duration_s=WINDOW_S,
                     out_dir=tmp_path, cache_dir=cosim_cache)
     mod = _model(experiment, controller, WINDOW_S)
     _assert_identical(cos, mod)
@@ -62,9 +67,10 @@ def test_closed_loop_matches_the_model_backend_bit_for_bit(experiment, controlle
     assert np.any(cos.counts != cos.counts[0])  # the robot moved: not a trivial agreement
 
 
-def test_stopped_firmware_trips_the_watchdog_and_the_plant_gets_0_v(tmp_path, cosim_cache):
+@pytest.mark.xdist_group("cosim-faults")
+def test_stopped_firmware_trips_the_watchdog_and_the_plant_gets_0_v(tmp_path, cosim_cache, cosim_sim):
     stop, wd = 5, 10
-    cos = run_cosim("trajectory", "mdds", simulator="verilator", duration_s=0.03, out_dir=tmp_path,
+    cos = run_cosim("trajectory", "mdds", simulator=cosim_sim, duration_s=0.03, out_dir=tmp_path,
                     cache_dir=cosim_cache, fault={"kind": "stop", "after_strobes": stop},
                     watchdog_strobes=wd)
     mod = _model("trajectory", "mdds", 0.03, stop_after_strobes=stop, watchdog_strobes=wd)

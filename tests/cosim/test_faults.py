@@ -19,7 +19,7 @@ from deltaservo.sim.experiments import EXPERIMENTS
 from deltaservo.sim.model_loop import HdlModelPort, run_model_with
 from deltaservo.sim.params import RobotParams
 
-pytestmark = [pytest.mark.cosim, pytest.mark.xdist_group("cosim")]
+pytestmark = [pytest.mark.cosim, pytest.mark.xdist_group("cosim-faults")]
 
 WINDOW_S = 0.02
 RM = build_register_map(3, 50_000_000, "dac", sample_rate_hz=1000.0)

@@ -11,7 +11,7 @@ import pytest
 from deltaservo.hdl.dac import start_to_ldac_cycles
 from deltaservo.sim.cosim.build import BuildConfig, build
 
-pytestmark = [pytest.mark.cosim, pytest.mark.xdist_group("cosim")]
+pytestmark = [pytest.mark.cosim, pytest.mark.xdist_group("cosim-faults")]
 
 
 @pytest.fixture(scope="module")
