@@ -111,14 +111,18 @@ class CenterAlignedPwm(wiring.Component):
         top = Signal(16, init=1)
         down = Signal()
         off = Signal(init=1)
-        at_one = r == 1
-        at_top = r == top
+        # r == 1 and r == top from flip-flops, updated with r (next-value rules below), so no
+        # 16-bit compare sits in front of the boundary's wide clock enable (UP5K Fmax)
+        at_one = Signal(init=1)
+        at_top = Signal(init=1)
+        top_minus_one = Signal(16)   # top - 1: the down half reaches top one clock after r == it
         turn = ~down & at_one
         boundary = down & at_top
 
         # --- serial multiplier state ---
         snap_duty = Signal(data.ArrayLayout(signed(w), n))
         snap_top = Signal(16)
+        snap_top_one = Signal()      # snap_top == 1
         snap_off = Signal()
         mul_busy = Signal()
         ready = Signal()
@@ -134,23 +138,29 @@ class CenterAlignedPwm(wiring.Component):
         cmp = Signal(data.ArrayLayout(16, n))
         sign = Signal(n)
 
-        # one adder for both directions: r + 1 or r + 0xFFFF; hold at the turn, reload at the end
+        # one adder for both directions: r + 1 or r + 0xFFFF; hold at the turn, reload at the end.
+        # 1 <= r <= top always, so a step down never lands on top and a step up never on 1.
         stepped = (r + Cat(1, Mux(down, 0, 0x7FFF)))[:16]
         with m.If(boundary):
-            m.d.sync += [down.eq(0), r.eq(Mux(ready, snap_top, top))]
+            # r is reloaded with the new top: at_top holds; at_one iff that top is 1
+            m.d.sync += [down.eq(0), r.eq(Mux(ready, snap_top, top)),
+                         at_one.eq(Mux(ready, snap_top_one, at_one))]
             with m.If(ready):
-                m.d.sync += [top.eq(snap_top), off.eq(snap_off),
+                m.d.sync += [top.eq(snap_top), top_minus_one.eq(snap_top - 1), off.eq(snap_off),
                              cmp.eq(next_c), sign.eq(next_sign), ready.eq(0)]
         with m.Elif(turn):
-            m.d.sync += down.eq(1)
+            m.d.sync += down.eq(1)  # r holds 1: both flags hold
         with m.Else():
-            m.d.sync += r.eq(stepped)
+            m.d.sync += [r.eq(stepped),
+                         at_one.eq(~down & (r == 2)),
+                         at_top.eq(down & (r == top_minus_one))]
 
         # c = floor(|d|·top / 2**15), LSB-first shift-add. A negative d is fed as ~d = |d| - 1
         # with the accumulator preset to top, so no negation adder is needed.
         top_zero = self.top_cycles == 0
         with m.If(turn & ~mul_busy & ~ready):
             m.d.sync += [snap_duty.eq(self.duty), snap_top.eq(self.top_cycles | top_zero),
+                         snap_top_one.eq(self.top_cycles[1:] == 0),
                          snap_off.eq(top_zero), mul_busy.eq(1), ch.eq(0), step.eq(0)]
         with m.Elif(mul_busy):
             with m.If(step == 0):
