@@ -74,7 +74,11 @@ class RegisterBank(wiring.Component):
     ``lookahead``: names of RW registers that also get a ``name_next: Out(shape)`` port, the
     value ``name`` will hold in the next cycle (``name`` itself while no write to it is decoded,
     the written bytes merged in during the write request's clock). Combinational from the bus,
-    for users that must compare against a register one clock early.
+    for users that must compare against a register one clock early. The same merge in parts,
+    for users that compare each candidate byte first and select after (shorter paths):
+    ``name_write_lanes: Out(ceil(width / 8))`` (per-axis: an ``ArrayLayout`` of those), byte
+    ``k`` of ``name_next`` comes from ``name_write_data`` when bit ``k`` is 1, else from
+    ``name``; ``name_write_data: Out(width)``, the bus ``dat_w`` (shared by every axis).
     """
 
     def __init__(self, regmap: RegisterMap, *, lookahead=()):
@@ -102,7 +106,10 @@ class RegisterBank(wiring.Component):
                 members[name] = Out(_shape(reg, n), init=_init(reg, n))
                 members[name + "_wstb"] = Out(n if reg.per_axis else 1)
                 if reg.name in self.lookahead:
+                    lanes = -(-reg.width // 8)
                     members[name + "_next"] = Out(_shape(reg, n))
+                    members[name + "_write_lanes"] = Out(data.ArrayLayout(lanes, n) if reg.per_axis else lanes)
+                    members[name + "_write_data"] = Out(reg.width)
             elif reg.access is Access.WO:
                 members[name] = Out(_shape(reg, n))
             else:  # W1C
@@ -164,10 +171,15 @@ class RegisterBank(wiring.Component):
             nxt = getattr(self, port_name(reg.name) + "_next")
             nxt = nxt[placed.axis] if placed.axis is not None else nxt
             nxt = nxt.as_value() if isinstance(nxt, data.View) else nxt
+            lanes = getattr(self, port_name(reg.name) + "_write_lanes")
+            lanes = lanes[placed.axis] if placed.axis is not None else lanes
+            if placed.axis in (None, 0):
+                m.d.comb += getattr(self, port_name(reg.name) + "_write_data").eq(bus.dat_w[:reg.width])
             hit = req & bus.we & (bus.adr == placed.address)
             for lane in range(-(-reg.width // 8)):
                 lo, hi = 8 * lane, min(8 * lane + 8, reg.width)
-                m.d.comb += nxt[lo:hi].eq(Mux(hit & bus.sel[lane], bus.dat_w[lo:hi], value[lo:hi]))
+                m.d.comb += [lanes[lane].eq(hit & bus.sel[lane]),
+                             nxt[lo:hi].eq(Mux(lanes[lane], bus.dat_w[lo:hi], value[lo:hi]))]
 
         with m.If(req & bus.we):
             with m.Switch(bus.adr):

@@ -1,6 +1,6 @@
 """Command path: per-axis shadow registers, one atomic commit, one apply edge per update."""
 
-from amaranth import Module, Signal, signed
+from amaranth import Cat, Module, Mux, Signal, signed
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -29,10 +29,10 @@ class CommandPath(wiring.Component):
         True: the apply-point compares are made one clock early into flip-flops, from the
         inputs below, so no 32-bit compare sits in front of the ``active`` clock enable. The
         outputs are then the same, clock for clock, as with False, given that
-        ``phase_zero``, ``phase_plus_one_cycles`` and ``apply_delay_next_cycles`` hold what
-        their descriptions say and that ``apply_delay_cycles`` does not change in a cycle
-        with ``commit`` or the cycle before (the register bank cannot do that: a commit comes
-        at least 2 clocks after a write request ends). ``phase_cycles`` is then unused.
+        ``phase_zero``, ``phase_plus_one_cycles`` and the write inputs hold what their
+        descriptions say and that ``apply_delay_cycles`` does not change in a cycle with
+        ``commit`` or the cycle before (the register bank cannot do that: a commit comes at
+        least 2 clocks after a write request ends). ``phase_cycles`` is then unused.
 
     Lookahead inputs (only with ``lookahead=True``)
     ------------------------------------------------
@@ -40,8 +40,12 @@ class CommandPath(wiring.Component):
         ``phase_cycles == 0``.
     phase_plus_one_cycles : In(32)
         ``phase_cycles + 1``.
-    apply_delay_next_cycles : In(32)
-        The value ``apply_delay_cycles`` holds in the next cycle.
+    apply_delay_write_lanes : In(4), apply_delay_write_data : In(32)
+        The value ``apply_delay_cycles`` holds in the next cycle, in parts: byte ``k`` is
+        byte ``k`` of ``apply_delay_write_data`` where bit ``k`` of the lanes is 1, else of
+        ``apply_delay_cycles`` (the register bank's ``*_write_lanes``/``*_write_data``). The
+        compares are made on both candidate bytes and the lanes select after, so the bus
+        decode and the compare run side by side (HX8K/UP5K Fmax).
 
     Inputs
     ------
@@ -95,7 +99,7 @@ class CommandPath(wiring.Component):
         extra = {}
         if lookahead:
             extra = {"phase_zero": In(1), "phase_plus_one_cycles": In(32),
-                     "apply_delay_next_cycles": In(32)}
+                     "apply_delay_write_lanes": In(4), "apply_delay_write_data": In(32)}
         super().__init__(extra | {
             "wr_en": In(1),
             "wr_axis": In(range(n_axes)),
@@ -129,9 +133,16 @@ class CommandPath(wiring.Component):
             delay_is_zero = Signal()
             match_next = Signal()
             reached_next = Signal()
+            plus_one, stored = self.phase_plus_one_cycles, self.apply_delay_cycles
+            written, lanes = self.apply_delay_write_data, self.apply_delay_write_lanes
+            zero_lanes, match_lanes = [], []
+            for k in range(4):  # compare both candidates per byte, select by the lane after
+                b = slice(8 * k, 8 * k + 8)
+                zero_lanes.append(Mux(lanes[k], written[b] == 0, stored[b] == 0))
+                match_lanes.append(Mux(lanes[k], plus_one[b] == written[b], plus_one[b] == stored[b]))
             m.d.sync += [
-                delay_is_zero.eq(self.apply_delay_next_cycles == 0),
-                match_next.eq(self.phase_plus_one_cycles == self.apply_delay_next_cycles),
+                delay_is_zero.eq(Cat(*zero_lanes).all()),
+                match_next.eq(Cat(*match_lanes).all()),
                 # d is stable around a commit, the only user, so the current d is the next one
                 reached_next.eq(self.phase_plus_one_cycles >= self.apply_delay_cycles),
             ]

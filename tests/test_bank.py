@@ -286,6 +286,38 @@ def test_lookahead_port_shows_the_value_the_register_holds_in_the_next_cycle(reg
     assert len({now[0] for _, now in pairs}) > 10  # the register did change, often
 
 
+def test_lookahead_write_lanes_and_data_merged_into_the_register_give_the_next_value(regmap):
+    rng = random.Random(6)
+    bank = RegisterBank(regmap, lookahead=("APPLY_DELAY_CYCLES", "FILTER_CYCLES"))
+    delay_adr = next(p.address for p in regmap.registers if p.name == "APPLY_DELAY_CYCLES")
+    filter_adr = {p.axis: p.address for p in regmap.registers if p.name == "FILTER_CYCLES"}
+    checks = []
+
+    def merge(lanes, written, stored, n_lanes):
+        mask = sum(0xFF << 8 * k for k in range(n_lanes) if lanes >> k & 1)
+        return (written & mask) | (stored & ~mask)
+
+    async def tb(ctx):
+        for _ in range(300):
+            adr = rng.choice([delay_adr, filter_adr[1], rng.randrange(64)])
+            ctx.set(bank.bus.adr, adr), ctx.set(bank.bus.dat_w, rng.getrandbits(32))
+            ctx.set(bank.bus.sel, rng.randrange(16)), ctx.set(bank.bus.we, rng.randrange(2))
+            active = rng.randrange(2)
+            ctx.set(bank.bus.cyc, active), ctx.set(bank.bus.stb, active)
+            delay = merge(ctx.get(bank.apply_delay_cycles_write_lanes),
+                          ctx.get(bank.apply_delay_cycles_write_data), ctx.get(bank.apply_delay_cycles), 4)
+            filt = merge(ctx.get(bank.filter_cycles_write_lanes[1]), ctx.get(bank.filter_cycles_write_data),
+                         ctx.get(bank.filter_cycles[1]), 1) & 0xFF
+            lanes_seen = ctx.get(bank.apply_delay_cycles_write_lanes)
+            await ctx.tick()
+            checks.append(((delay, filt), (ctx.get(bank.apply_delay_cycles), ctx.get(bank.filter_cycles[1])),
+                           lanes_seen))
+
+    _run(bank, tb)
+    assert all(merged == now for merged, now, _ in checks)
+    assert len({lanes for *_, lanes in checks}) > 8  # many lane patterns were written
+
+
 @pytest.mark.parametrize("name", ["STATUS", "TRIGGER", "NO_SUCH_REGISTER"])
 def test_lookahead_of_a_register_that_is_not_rw_is_a_one_line_error(regmap, name):
     with pytest.raises(ValueError, match=rf"^lookahead needs RW register names, not '{name}'$"):

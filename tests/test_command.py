@@ -269,7 +269,7 @@ def test_lookahead_mode_matches_the_model_clock_for_clock_with_delay_changes_and
     n_axes, n_cycles = 2, 3000
     delays = [0]
     for _ in range(n_cycles):
-        delays.append(rng.choice([0, 1, 2, 5, 9, 13, 40]) if rng.random() < 0.03 else delays[-1])
+        delays.append(rng.choice([0, 1, 2, 5, 9, 13, 40, 0x100, 0x1000005]) if rng.random() < 0.03 else delays[-1])
     inputs, phase, last, seq = [], 0, 1, 0
     for cycle in range(n_cycles):
         enable = rng.random() < 0.95
@@ -281,8 +281,21 @@ def test_lookahead_mode_matches_the_model_clock_for_clock_with_delay_changes_and
         if strobe:
             last, seq = rng.choice([2, 3, 6, 10, 14]) - 1, seq + 1
         phase = 0 if not enable or phase == last else phase + 1
-    extra = [{"phase_zero": int(e["phase_cycles"] == 0), "phase_plus_one_cycles": e["phase_cycles"] + 1,
-              "apply_delay_next_cycles": delays[c + 1]} for c, e in enumerate(inputs)]
+    extra = []
+    for c, e in enumerate(inputs):
+        # the next delay in parts: changed bytes always written, others now and then (same byte
+        # or not written), unwritten bytes of the data random
+        now, nxt = delays[c], delays[c + 1]
+        lanes = data = 0
+        for k in range(4):
+            same = (now >> 8 * k & 0xFF) == (nxt >> 8 * k & 0xFF)
+            if not same or rng.random() < 0.3:
+                lanes |= 1 << k
+                data |= (nxt >> 8 * k & 0xFF) << 8 * k
+            else:
+                data |= rng.randrange(256) << 8 * k
+        extra.append({"phase_zero": int(e["phase_cycles"] == 0), "phase_plus_one_cycles": e["phase_cycles"] + 1,
+                      "apply_delay_write_lanes": lanes, "apply_delay_write_data": data})
 
     dut = CommandPath(n_axes, lookahead=True)
     trace = []
