@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pathlib
+import sys
 
 from deltaservo.sim import report
 from deltaservo.sim.experiments import EXPERIMENTS, Run
@@ -58,8 +59,9 @@ def run_experiment(
 
     for ctrl in controllers:
         n = int(round(exp.duration_s * params.timing.control_rate_hz))
-        with tqdm(total=n, desc=f"{name}/{ctrl}/{backend}", unit="sample", disable=not progress,
-                  leave=False) as bar:
+        # a bar only on a terminal: in a log it is a wall of carriage returns
+        with tqdm(total=n, desc=f"{name}/{ctrl}/{backend}", unit="sample",
+                  disable=not (progress and sys.stderr.isatty()), leave=False) as bar:
             r = run(exp, ctrl, params, progress=bar.update)
         runs.append(r)
         summaries.append(report.summarize(r, params))
