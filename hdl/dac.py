@@ -165,7 +165,11 @@ class Ad5754Master(wiring.Component):
         init_seq = Signal(init=1)
         pos = Signal(range(FRAME_BITS))  # word bit that SDIN shows next (MSB = 23 first)
 
-        tick = div == div_lim
+        # tick = (div == div_lim) from a flip-flop, set with every write of div, so no compare
+        # sits in front of the state machine's clock enables (UP5K Fmax); reset: 0 == 0
+        tick = Signal(init=1)
+        lim_zero = Signal(init=1)  # div_lim == 0
+        new_lim_zero = self.sclk_div == 0
         last_frame = frame == Mux(init_seq, 1, n - 1)
 
         # The running frame's word; SDIN picks one bit of it per SCLK period (no 24-bit shifter).
@@ -180,12 +184,22 @@ class Ad5754Master(wiring.Component):
         nf_init = Signal()
         m.d.comb += [nf_index.eq(frame + 1), nf_init.eq(init_seq)]
 
-        def begin_frame():
+        def load_divider():
+            m.d.sync += [div_lim.eq(self.sclk_div), lim_zero.eq(new_lim_zero)]
+
+        def restart_div(zero_lim):
+            m.d.sync += [div.eq(0), tick.eq(zero_lim)]
+
+        def count_div():
+            m.d.sync += [div.eq(div + 1), tick.eq((div + 1)[:8] == div_lim)]
+
+        def begin_frame(zero_lim=lim_zero):
             # DB23 (R/W̄) is 0 in every write frame, so SDIN needs no word yet
             m.d.sync += [
                 frame.eq(nf_index), init_seq.eq(nf_init), self.sdin.eq(0), pos.eq(FRAME_BITS - 2),
-                half.eq(0), div.eq(0), sync_n.eq(0), sclk.eq(1),
+                half.eq(0), sync_n.eq(0), sclk.eq(1),
             ]
+            restart_div(zero_lim)
 
         sclk, sync_n = self.sclk, self.sync_n
         m.d.sync += self.done.eq(0)
@@ -202,24 +216,26 @@ class Ad5754Master(wiring.Component):
         with m.FSM(init="BOOT"):
             with m.State("BOOT"):
                 m.d.comb += [self.busy.eq(1), nf_index.eq(0), nf_init.eq(1)]
-                m.d.sync += div_lim.eq(self.sclk_div)
-                begin_frame()
+                load_divider()
+                begin_frame(new_lim_zero)
                 m.next = "FRAME"
 
             with m.State("IDLE"):
                 m.d.comb += [self.busy.eq(pending), nf_index.eq(0), nf_init.eq(0)]
                 with m.If(self.start | pending):
                     m.d.comb += capture.eq(self.start)
-                    m.d.sync += [pending.eq(0), div_lim.eq(self.sclk_div)]
-                    begin_frame()
+                    m.d.sync += pending.eq(0)
+                    load_divider()
+                    begin_frame(new_lim_zero)
                     m.next = "FRAME"
 
             with m.State("FRAME"):
                 m.d.comb += self.busy.eq(1)
                 with m.If(~tick):
-                    m.d.sync += div.eq(div + 1)
+                    count_div()
                 with m.Else():
-                    m.d.sync += [div.eq(0), half.eq(half + 1)]
+                    restart_div(lim_zero)
+                    m.d.sync += half.eq(half + 1)
                     with m.If(half == HALF_PERIODS_PER_FRAME - 1):
                         with m.If(~last_frame):
                             begin_frame()
@@ -242,9 +258,10 @@ class Ad5754Master(wiring.Component):
             with m.State("LDAC"):
                 m.d.comb += self.busy.eq(1)
                 with m.If(~tick):
-                    m.d.sync += div.eq(div + 1)
+                    count_div()
                 with m.Else():
-                    m.d.sync += [div.eq(0), self.ldac_n.eq(1), self.done.eq(1)]
+                    restart_div(lim_zero)
+                    m.d.sync += [self.ldac_n.eq(1), self.done.eq(1)]
                     m.next = "IDLE"
 
         return m

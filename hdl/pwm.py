@@ -116,6 +116,7 @@ class CenterAlignedPwm(wiring.Component):
         at_one = Signal(init=1)
         at_top = Signal(init=1)
         top_minus_one = Signal(16)   # top - 1: the down half reaches top one clock after r == it
+        r_minus_one = Signal(16)     # r - 1, its own counter (the PWM compares' probe, below)
         turn = ~down & at_one
         boundary = down & at_top
 
@@ -140,18 +141,21 @@ class CenterAlignedPwm(wiring.Component):
 
         # one adder for both directions: r + 1 or r + 0xFFFF; hold at the turn, reload at the end.
         # 1 <= r <= top always, so a step down never lands on top and a step up never on 1.
-        stepped = (r + Cat(1, Mux(down, 0, 0x7FFF)))[:16]
+        step_by = Cat(1, Mux(down, 0, 0x7FFF))
+        stepped = (r + step_by)[:16]
+        snap_top_minus_one = (snap_top - 1)[:16]
         with m.If(boundary):
             # r is reloaded with the new top: at_top holds; at_one iff that top is 1
             m.d.sync += [down.eq(0), r.eq(Mux(ready, snap_top, top)),
+                         r_minus_one.eq(Mux(ready, snap_top_minus_one, top_minus_one)),
                          at_one.eq(Mux(ready, snap_top_one, at_one))]
             with m.If(ready):
-                m.d.sync += [top.eq(snap_top), top_minus_one.eq(snap_top - 1), off.eq(snap_off),
+                m.d.sync += [top.eq(snap_top), top_minus_one.eq(snap_top_minus_one), off.eq(snap_off),
                              cmp.eq(next_c), sign.eq(next_sign), ready.eq(0)]
         with m.Elif(turn):
             m.d.sync += down.eq(1)  # r holds 1: both flags hold
         with m.Else():
-            m.d.sync += [r.eq(stepped),
+            m.d.sync += [r.eq(stepped), r_minus_one.eq((r_minus_one + step_by)[:16]),
                          at_one.eq(~down & (r == 2)),
                          at_top.eq(down & (r == top_minus_one))]
 
@@ -194,15 +198,28 @@ class CenterAlignedPwm(wiring.Component):
 
         m.d.sync += self.period_start.eq(~down & at_top)
 
+        # shared by every channel: probe == c on the last clock before h flips (r falling:
+        # r - 1 == c, h rises; r rising: r == c, h falls)
+        probe = Signal(16)
+        m.d.comb += probe.eq(Mux(down, r, r_minus_one))
         for i in range(n):
+            # h = (r <= cmp[i]) from a flip-flop, updated with r and cmp (no 16-bit magnitude
+            # compare in front of the pins): r moves by one, so h only flips where r meets cmp
             h = Signal(name=f"ideal{i}")
             hq = Signal(name=f"ideal_q{i}")
             dt = Signal(8, name=f"deadtime{i}")
             dt_next = Signal(8, name=f"deadtime_next{i}")
-            m.d.comb += h.eq(r <= cmp[i])
+            with m.If(boundary):
+                with m.If(ready):  # r = top and cmp are both reloaded; else both hold
+                    m.d.sync += h.eq(snap_top <= next_c[i])
+            with m.Elif(~turn):  # stepping (at the turn r holds 1)
+                meets = probe == cmp[i]
+                # r rising: r + 1 <= c <=> r <= c and r != c; falling: r - 1 <= c <=> r <= c or r - 1 == c
+                m.d.sync += h.eq(Mux(down, h & ~meets, h | meets))
             m.d.comb += dt_next.eq(Mux(h != hq, self.deadtime_cycles, Mux(dt == 0, 0, dt - 1)))
             m.d.sync += [hq.eq(h), dt.eq(dt_next)]
-            quiet = dt_next == 0
+            # dt_next == 0 without the decrementer's carry chain
+            quiet = Mux(h != hq, self.deadtime_cycles == 0, dt[1:] == 0)
             with m.If(self.mode):
                 m.d.sync += [self.pwm_h[i].eq(gate & h & quiet), self.pwm_l[i].eq(gate & ~h & quiet)]
             with m.Else():
