@@ -23,6 +23,7 @@ from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from deltaservo.hdl import export
+from deltaservo.hdl.files import write_text_atomic
 from deltaservo.hdl.formats import BUS_DATA_BITS
 from deltaservo.hdl.regmap import DEFAULT_CLK_HZ, DEFAULT_PWM_FREQUENCY_HZ, DEFAULT_SAMPLE_RATE_HZ
 from deltaservo.hdl.top import ServoCore
@@ -119,22 +120,6 @@ def render(n_axes: int = 3, clk_hz: int = DEFAULT_CLK_HZ, output: str = "both", 
         OUTPUT_FILES[3]: export.json_map(rm),
     }
     return texts
-
-
-def write_text_atomic(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 is not what a generated file should have
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
 
 
 def generate(out_dir: str | os.PathLike, **params) -> list[Path]:

@@ -5,17 +5,16 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 import pathlib
-import tempfile
 
 import numpy as np
 
+from deltaservo.hdl.files import write_text_atomic
 from deltaservo.sim import kinematics, metrics
 from deltaservo.sim.experiments import EXPERIMENTS, Run
 from deltaservo.sim.params import RobotParams
 
-__all__ = ["summarize", "format_table", "write_csv", "write_json", "atomic_write_text"]
+__all__ = ["summarize", "format_table", "write_csv", "write_json"]
 
 
 def summarize(run: Run, params: RobotParams) -> dict:
@@ -87,18 +86,10 @@ def _pad(text: str, fmt: str) -> str:
     return f"{text:{align}{width}}"
 
 
-def atomic_write_text(path: pathlib.Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and a rename (no half-written files)."""
+def _write(path, text: str) -> None:
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "w", newline="") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    write_text_atomic(path, text)
 
 
 def write_csv(run: Run, path: pathlib.Path) -> None:
@@ -117,7 +108,7 @@ def write_csv(run: Run, path: pathlib.Path) -> None:
             row += [f"{run.theta_ref_rad[k, j]:.9f}", f"{run.theta_rad[k, j]:.9f}",
                     f"{run.u_v[k, j]:.6f}", str(int(run.counts[k, j]))]
         w.writerow(row)
-    atomic_write_text(path, buf.getvalue())
+    _write(path, buf.getvalue())
 
 
 def write_json(data, path: pathlib.Path) -> None:
@@ -132,4 +123,4 @@ def write_json(data, path: pathlib.Path) -> None:
             return o.item()
         return o
 
-    atomic_write_text(path, json.dumps(clean(data), indent=2) + "\n")
+    _write(path, json.dumps(clean(data), indent=2) + "\n")
