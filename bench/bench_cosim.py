@@ -1,34 +1,99 @@
-"""Co-simulation speed: closed loop vs the same build free-running, per simulator.
+"""Co-simulation speed figures (issue 5, section 3), each printed with its method and the load.
 
-Usage: ``.venv/bin/python bench/bench_cosim.py [--sim verilator] [--duration 0.1]``. Prints
-simulated FPGA cycles per wall second of the closed-loop Experiment 2 window (loop part only,
-after configuration) and of the same build free-running for as many cycles with one Python wake,
-and their ratio (goal >= 70 %).
+Usage: ``.venv/bin/python bench/bench_cosim.py [--sim verilator] [--duration 0.1]
+[--naive-window 0.003] [--naive-sims verilator,icarus]``.
+
+1. **Closed loop vs free-running** (goal >= 70 %): simulated FPGA cycles per wall second of the
+   closed-loop Experiment 2 window (``--duration`` s, MDDS; loop part only, after configuration)
+   and of the same build free-running for as many cycles with one Python wake.
+2. **Full experiment** (goal: 1 s at 50 MHz in <= 60 s on Verilator): ``--duration 1.0`` measures
+   it; the loop part's wall time and the whole process's (build check, configuration, result
+   transfer) are printed, with the 1-minute load average before and after.
+3. **Against a naive cocotb set-up** (goal >= 20x): the same closed loop over ``--naive-window``
+   s on each of ``--naive-sims``, once on the usual build and once on the naive one
+   (:mod:`deltaservo.sim.cosim.naive`: ``Clock(impl="py")`` and one Python wake per encoder edge,
+   same core, plant, firmware model and time base). The two runs must agree on every latched
+   count, ISR command and plant voltage (asserted, so both did the same work); the ratio is of
+   loop cycles per wall second.
 """
 
 import argparse
+import os
 import tempfile
+import time
 
-from deltaservo.sim.cosim.build import BuildConfig, build
+import numpy as np
+
+from deltaservo.sim.cosim.build import SIMULATORS, BuildConfig, build
 from deltaservo.sim.cosim.closed_loop import run_cosim
 
 
+def _load() -> str:
+    return f"load {os.getloadavg()[0]:.2f}"
+
+
+def closed_vs_free(sim: str, duration_s: float, tmp: str) -> None:
+    load0 = _load()
+    t = time.perf_counter()
+    r = run_cosim("trajectory", "mdds", simulator=sim, duration_s=duration_s, out_dir=f"{tmp}/cl-{sim}")
+    process_s = time.perf_counter() - t
+    m = r.meta
+    closed = m["loop_cycles"] / m["loop_wall_s"]
+    b = build(BuildConfig(output="dac", simulator=sim, sample_rate_hz=1000.0))
+    free = b.run("deltaservo.sim.cosim.closed_loop", f"{tmp}/free-{sim}",
+                 {"kind": "free_run", "cycles": m["loop_cycles"]})["cycles_per_s"]
+    print(f"[1,2] {sim}, trajectory/mdds {duration_s:g} s: closed loop {closed / 1e3:.0f} k cycles/s "
+          f"({m['loop_cycles']} loop cycles in {m['loop_wall_s']:.1f} s; {m['python_wakes']} wakes, "
+          f"{m['bus_accesses']} bus accesses, {m['encoder_edges']} encoder edges; whole process "
+          f"{process_s:.1f} s), free-running {free / 1e3:.0f} k cycles/s, ratio {closed / free:.0%}; "
+          f"1 s (50 M cycles) would take about {50e6 / closed:.0f} s of loop; {load0} before, {_load()} after")
+
+
+def fast_vs_naive(sim: str, window_s: float, tmp: str) -> None:
+    from deltaservo.sim.params import RobotParams
+
+    load0 = _load()
+    fast = run_cosim("trajectory", "mdds", simulator=sim, duration_s=window_s, out_dir=f"{tmp}/fast-{sim}")
+    rate = float(RobotParams().timing.control_rate_hz)
+    nb = build(BuildConfig(output="dac", simulator=sim, sample_rate_hz=rate, naive=True))
+    job = {"experiment": "trajectory", "controller": "mdds", "duration_s": window_s, "config": None,
+           "fault": None}
+    t = time.perf_counter()
+    naive = nb.run("deltaservo.sim.cosim.naive", f"{tmp}/naive-{sim}", job)
+    naive_process_s = time.perf_counter() - t
+    fm, nm = fast.meta, naive["meta"]
+    # equal work: the same loop, count for count and volt for volt
+    assert nm["t0_cycles"] == fm["t0_cycles"], (nm["t0_cycles"], fm["t0_cycles"])
+    np.testing.assert_array_equal(np.asarray(naive["counts"]), fast.counts)
+    np.testing.assert_array_equal(np.asarray(naive["isr_commands"]), np.asarray(fm["isr_commands"]))
+    np.testing.assert_array_equal(np.asarray(nm["plant_voltage_v"]), fm["plant_voltage_v"])
+    assert nm["encoder_edges"] == fm["encoder_edges"] and nm["loop_cycles"] == fm["loop_cycles"]
+    f_rate = fm["loop_cycles"] / fm["loop_wall_s"]
+    n_rate = nm["loop_cycles"] / nm["loop_wall_s"]
+    print(f"[3] {sim}, trajectory/mdds {window_s:g} s ({fm['loop_cycles']} loop cycles, "
+          f"{fm['encoder_edges']} encoder edges; counts, ISR commands and plant voltages identical): "
+          f"fast {f_rate / 1e3:.1f} k cycles/s ({fm['python_wakes']} wakes), naive {n_rate / 1e3:.2f} k cycles/s "
+          f"({nm['python_wakes']} wakes + 2 per clock cycle), ratio {f_rate / n_rate:.1f}x "
+          f"(whole processes {fm['process_wall_s']:.1f} s vs {naive_process_s:.1f} s); {load0} before, {_load()} after")
+
+
 def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--sim", default="verilator", choices=["icarus", "verilator"])
-    ap.add_argument("--duration", type=float, default=0.1)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sim", default="verilator", choices=SIMULATORS)
+    ap.add_argument("--duration", type=float, default=0.1, help="closed-loop window for figures 1-2 (s; 0 skips)")
+    ap.add_argument("--naive-window", type=float, default=0.003, help="window of figure 3 (s; 0 skips)")
+    ap.add_argument("--naive-sims", default="verilator", help="comma-separated simulators for figure 3")
     a = ap.parse_args()
+    sims = [s for s in a.naive_sims.split(",") if s]
+    for s in sims:
+        if s not in SIMULATORS:
+            ap.error(f"--naive-sims: unknown simulator {s!r}")
     with tempfile.TemporaryDirectory() as tmp:
-        r = run_cosim("trajectory", "mdds", simulator=a.sim, duration_s=a.duration, out_dir=f"{tmp}/cl")
-        m = r.meta
-        closed = m["loop_cycles"] / m["loop_wall_s"]
-        b = build(BuildConfig(output="dac", simulator=a.sim, sample_rate_hz=1000.0))
-        free = b.run("deltaservo.sim.cosim.closed_loop", f"{tmp}/free",
-                     {"kind": "free_run", "cycles": m["loop_cycles"]})["cycles_per_s"]
-    print(f"{a.sim}: closed loop {closed / 1e3:.0f} k cycles/s ({m['loop_cycles']} cycles, "
-          f"{m['python_wakes']} wakes, {m['bus_accesses']} bus accesses, {m['encoder_edges']} encoder edges), "
-          f"free-running {free / 1e3:.0f} k cycles/s, ratio {closed / free:.0%}; "
-          f"1 s would take about {50e6 / closed:.0f} s")
+        if a.duration > 0:
+            closed_vs_free(a.sim, a.duration, tmp)
+        if a.naive_window > 0:
+            for s in sims:
+                fast_vs_naive(s, a.naive_window, tmp)
 
 
 if __name__ == "__main__":

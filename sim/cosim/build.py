@@ -88,7 +88,9 @@ def verilator_bin_dir() -> Path:
 @dataclass(frozen=True)
 class BuildConfig:
     """One build: the core parameters of :func:`deltaservo.hdl.generate.render`, the simulator
-    (``"icarus"`` or ``"verilator"``) and whether waveforms can be recorded (FST)."""
+    (``"icarus"`` or ``"verilator"``), whether waveforms can be recorded (FST) and ``naive``:
+    the benchmark's reference testbench (clock and encoder pins driven from Python, see
+    :func:`~deltaservo.sim.cosim.tb_top.render_tb_top`; run it with :mod:`deltaservo.sim.cosim.naive`)."""
 
     n_axes: int = 3
     clk_hz: int = DEFAULT_CLK_HZ
@@ -97,20 +99,27 @@ class BuildConfig:
     pwm_frequency_hz: float = DEFAULT_PWM_FREQUENCY_HZ
     simulator: str = "icarus"
     waves: bool = False
+    naive: bool = False
 
     def __post_init__(self):
         if self.simulator not in SIMULATORS:
             raise ValueError(f"simulator must be one of {', '.join(SIMULATORS)}, not {self.simulator!r}")
         if not isinstance(self.waves, bool):
             raise ValueError(f"waves must be True or False, not {self.waves!r}")
+        if not isinstance(self.naive, bool):
+            raise ValueError(f"naive must be True or False, not {self.naive!r}")
 
     def core_params(self) -> dict:
         return {"n_axes": self.n_axes, "clk_hz": self.clk_hz, "output": self.output,
                 "sample_rate_hz": self.sample_rate_hz, "pwm_frequency_hz": self.pwm_frequency_hz}
 
     def folder_name(self) -> str:
-        digest = hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:10]
-        return f"{self.simulator}-{self.n_axes}ax-{self.output}{'-waves' if self.waves else ''}-{digest}"
+        fields = asdict(self)
+        if not self.naive:  # the folders of the usual builds keep their names
+            del fields["naive"]
+        digest = hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:10]
+        return (f"{self.simulator}-{self.n_axes}ax-{self.output}{'-waves' if self.waves else ''}"
+                f"{'-naive' if self.naive else ''}-{digest}")
 
 
 #: Verilator control file: only the testbench top's signals are visible to VPI. The runner's
@@ -236,7 +245,8 @@ def build(config: BuildConfig | None = None, cache_dir=None, *, verbose: bool = 
         _write_if_changed(core_v, merge_clocked_processes(core_text) if config.simulator == "icarus" else core_text)
         _write_if_changed(tb_v, render_tb_top(config.n_axes, config.clk_hz, rm.has_dac, rm.has_pwm,
                                               rm.addr_width, dut_name=hdl_generate.TOP_NAME,
-                                              core_verilog=texts[hdl_generate.OUTPUT_FILES[0]]))
+                                              core_verilog=texts[hdl_generate.OUTPUT_FILES[0]],
+                                              naive=config.naive))
         sources = [core_v, tb_v]
         if config.simulator == "verilator":
             from cocotb_tools.runner import VerilatorControlFile

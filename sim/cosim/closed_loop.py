@@ -156,12 +156,14 @@ class _Driver:
             return stop.value
 
 
-async def closed_loop(dut, job: dict, hooks=None) -> dict:
+async def closed_loop(dut, job: dict, hooks=None, testbench_cls=None) -> dict:
     """Run the closed loop of ``job`` on ``dut`` (a ``cosim_tb``); returns the JSON-able record.
 
     ``hooks`` (optional, see :mod:`deltaservo.sim.cosim.faults`) may define ``on_boundary(n,
     ctx)`` (called before the plant step of boundary ``n``), ``skip_interrupt(k)`` and
-    ``finish(ctx)`` (extra checks at the end, returns a dict merged into the record)."""
+    ``finish(ctx)`` (extra checks at the end, returns a dict merged into the record).
+    ``testbench_cls`` replaces :class:`~deltaservo.sim.cosim.tb.Testbench` (same constructor;
+    :mod:`deltaservo.sim.cosim.naive` passes its Python-clocked one)."""
     import cocotb
     from cocotb.triggers import RisingEdge
 
@@ -177,7 +179,7 @@ async def closed_loop(dut, job: dict, hooks=None) -> dict:
     tbase = s["timebase"]
     counts0 = s["counts0"]
     n_ax = rm.n_axes
-    tb = Testbench(dut, n_ax, rm.clk_hz, rm.has_dac, rm.has_pwm)
+    tb = (testbench_cls or Testbench)(dut, n_ax, rm.clk_hz, rm.has_dac, rm.has_pwm)
     await tb.start(resting_counts=counts0)
     bus = WishboneMaster(tb, rm, keep_records=False)
     drv = _Driver(tb, bus)
