@@ -6,6 +6,7 @@ import pytest
 from amaranth.sim import Simulator
 
 from deltaservo.hdl.command import CommandPath, CommandPathParameterError
+from amaranth_trace import run_trace, sample
 
 SCALARS = ("applied", "applied_seq", "late_commit_count", "commit_pending")
 
@@ -19,24 +20,14 @@ def timebase_inputs(cycle, period_cycles):
 def run_cycles(n_axes, stimulus, n_cycles):
     """Per cycle: apply ``stimulus(cycle)``, record outputs (before the clock edge), tick."""
     dut = CommandPath(n_axes)
-    trace = []
 
-    async def testbench(ctx):
-        for cycle in range(n_cycles):
-            inputs = {"wr_en": 0, "commit": 0} | stimulus(cycle)
-            for name, value in inputs.items():
-                ctx.set(getattr(dut, name), value)
-            active = ctx.get(dut.active)
-            out = {name: ctx.get(getattr(dut, name)) for name in SCALARS}
-            out["active"] = [active[i] for i in range(n_axes)]
-            trace.append(out)
-            await ctx.tick()
+    def record(ctx):
+        out = sample(ctx, dut, SCALARS)
+        active = ctx.get(dut.active)
+        out["active"] = [active[i] for i in range(n_axes)]
+        return out
 
-    sim = Simulator(dut)
-    sim.add_clock(1e-6)
-    sim.add_testbench(testbench)
-    sim.run()
-    return trace
+    return run_trace(dut, n_cycles, lambda cycle: {"wr_en": 0, "commit": 0} | stimulus(cycle), record)
 
 
 class CommandModel:

@@ -9,9 +9,9 @@ copies them to the outputs when LDAC falls, and converts output codes to volts i
 import random
 
 import pytest
-from amaranth.sim import Simulator
 
 from deltaservo.hdl.dac import Ad5754Master, DacConfigError
+from amaranth_trace import run_trace, sample
 
 PINS = ("sclk", "sdin", "sync_n", "ldac_n", "busy", "done")
 
@@ -23,25 +23,8 @@ POWER_ABCD_REF = 0b0_0_010_000 << 16 | 0b1_1111  # PUref, PUd, PUc, PUb, PUa
 def run_dac(n_cycles, stimulus=None, **kwargs):
     """Run the master from reset; ``stimulus(cycle) -> {input: value}``; return per-cycle pins."""
     dut = Ad5754Master(**kwargs)
-    trace = []
-    stimulus = stimulus or (lambda cycle: {})
-
-    async def testbench(ctx):
-        for cycle in range(n_cycles):
-            for name, value in stimulus(cycle).items():
-                if name == "codes":
-                    for i, code in enumerate(value):
-                        ctx.set(dut.codes[i], code)
-                else:
-                    ctx.set(getattr(dut, name), value)
-            trace.append({name: ctx.get(getattr(dut, name)) for name in PINS})
-            await ctx.tick()
-
-    sim = Simulator(dut)
-    sim.add_clock(20e-9)
-    sim.add_testbench(testbench)
-    sim.run()
-    return trace
+    return run_trace(dut, n_cycles, stimulus or (lambda cycle: {}), lambda ctx: sample(ctx, dut, PINS),
+                     clock_period_s=20e-9)
 
 
 class Ad5754rModel:

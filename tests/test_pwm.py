@@ -9,9 +9,9 @@ the next one.
 from functools import lru_cache
 
 import pytest
-from amaranth.sim import Simulator
 
 from deltaservo.hdl.pwm import CenterAlignedPwm, PwmConfigError, min_top_cycles
+from amaranth_trace import run_trace, sample
 
 PINS = ("pwm_h", "pwm_l", "dir", "period_start")
 
@@ -19,24 +19,8 @@ PINS = ("pwm_h", "pwm_l", "dir", "period_start")
 def run_pwm(n_cycles, stimulus, n_channels=3):
     """``stimulus(cycle) -> {input: value}`` (``duty`` as a list); return per-cycle pins."""
     dut = CenterAlignedPwm(n_channels)
-    trace = []
-
-    async def testbench(ctx):
-        for cycle in range(n_cycles):
-            for name, value in stimulus(cycle).items():
-                if name == "duty":
-                    for i, d in enumerate(value):
-                        ctx.set(dut.duty[i], d)
-                else:
-                    ctx.set(getattr(dut, name), value)
-            trace.append(tuple(ctx.get(getattr(dut, name)) for name in PINS))
-            await ctx.tick()
-
-    sim = Simulator(dut)
-    sim.add_clock(20e-9)
-    sim.add_testbench(testbench)
-    sim.run()
-    return trace
+    return run_trace(dut, n_cycles, stimulus, lambda ctx: tuple(ctx.get(getattr(dut, n)) for n in PINS),
+                     clock_period_s=20e-9)
 
 
 def constant(**inputs):

@@ -6,6 +6,7 @@ import pytest
 from amaranth.sim import Simulator
 
 from deltaservo.hdl.safety import ESTOP_RESPONSE_CYCLES, WATCHDOG_RESPONSE_CYCLES, SafetyMonitor
+from amaranth_trace import run_trace, sample
 
 OUTPUTS = ("safe", "drive_enable", "fault_watchdog", "fault_estop", "fault_seq")
 PERIOD = 10  # strobes at cycles 0, 10, 20, ...
@@ -20,22 +21,9 @@ def timebase_inputs(cycle):
 def run_cycles(stimulus, n_cycles):
     """Per cycle: apply ``stimulus(cycle)`` over the defaults, record outputs, tick."""
     dut = SafetyMonitor()
-    trace = []
-
-    async def testbench(ctx):
-        for cycle in range(n_cycles):
-            inputs = {"applied": 0, "estop_n": 1, "clear": 0, "watchdog_strobes": 0}
-            inputs |= timebase_inputs(cycle) | stimulus(cycle)
-            for name, value in inputs.items():
-                ctx.set(getattr(dut, name), value)
-            trace.append({name: ctx.get(getattr(dut, name)) for name in OUTPUTS})
-            await ctx.tick()
-
-    sim = Simulator(dut)
-    sim.add_clock(1e-6)
-    sim.add_testbench(testbench)
-    sim.run()
-    return trace
+    defaults = {"applied": 0, "estop_n": 1, "clear": 0, "watchdog_strobes": 0}
+    return run_trace(dut, n_cycles, lambda cycle: defaults | timebase_inputs(cycle) | stimulus(cycle),
+                     lambda ctx: sample(ctx, dut, OUTPUTS))
 
 
 def first(trace, name, value=1, start=0):

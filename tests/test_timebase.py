@@ -5,6 +5,7 @@ import random
 from amaranth.sim import Simulator
 
 from deltaservo.hdl.timebase import SampleTimebase
+from amaranth_trace import run_trace, sample
 
 OUTPUTS = ("strobe", "seq", "phase_cycles", "irq", "irq_overrun_count")
 
@@ -13,20 +14,7 @@ def run_cycles(stimulus, n_cycles):
     """Drive ``stimulus(cycle) -> {input: value}`` for ``n_cycles`` clocks; return, per cycle,
     the outputs as seen in that cycle (after its inputs were applied, before its clock edge)."""
     dut = SampleTimebase()
-    trace = []
-
-    async def testbench(ctx):
-        for cycle in range(n_cycles):
-            for name, value in stimulus(cycle).items():
-                ctx.set(getattr(dut, name), value)
-            trace.append({name: ctx.get(getattr(dut, name)) for name in OUTPUTS})
-            await ctx.tick()
-
-    sim = Simulator(dut)
-    sim.add_clock(1e-6)
-    sim.add_testbench(testbench)
-    sim.run()
-    return trace
+    return run_trace(dut, n_cycles, stimulus, lambda ctx: sample(ctx, dut, OUTPUTS))
 
 
 def strobe_cycles(trace):
