@@ -1,6 +1,7 @@
 """The distribution installs as one namespace, ``deltaservo.*``, and nothing else."""
 
 import pathlib
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -24,16 +25,26 @@ def _source_packages():
 
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory):
+    # Build from a copy of the project files: setuptools writes build/ and *.egg-info next to the
+    # sources, and two workers building in the checkout at once trip over each other.
+    src = tmp_path_factory.mktemp("src")
+    for name in ["pyproject.toml", "README.md", *LAYERS]:
+        if (ROOT / name).is_dir():
+            shutil.copytree(ROOT / name, src / name, ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            shutil.copy2(ROOT / name, src / name)
     out = tmp_path_factory.mktemp("wheel")
-    subprocess.run(
-        [sys.executable, "-m", "build", "--wheel", "--no-isolation", "--outdir", str(out), str(ROOT)],
-        check=True, capture_output=True,
+    result = subprocess.run(
+        [sys.executable, "-m", "build", "--wheel", "--no-isolation", "--outdir", str(out), str(src)],
+        capture_output=True, text=True,
     )
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
     (path,) = out.glob("deltaservo-*.whl")
     return path
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("packaging")
 def test_wheel_holds_only_the_deltaservo_namespace(wheel):
     names = zipfile.ZipFile(wheel).namelist()
     tops = {n.split("/")[0] for n in names}
@@ -43,6 +54,7 @@ def test_wheel_holds_only_the_deltaservo_namespace(wheel):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("packaging")
 def test_wheel_installed_in_fresh_venv_imports_every_subpackage(wheel, tmp_path):
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
