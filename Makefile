@@ -33,7 +33,7 @@ demo: setup
 	$(VENV)/bin/deltaservo demo --out $(OUT)
 
 test: setup
-	$(PY) -m pytest -n 2 --dist loadgroup
+	$(PY) -m pytest -n 2 --dist loadgroup --durations=10
 
 test-fast: setup
 	$(PY) -m pytest -n 2 -m "not cosim"
