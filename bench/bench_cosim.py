@@ -1,11 +1,12 @@
 """Co-simulation speed figures (issue 5, section 3), each printed with its method and the load.
 
 Usage: ``.venv/bin/python bench/bench_cosim.py [--sim verilator] [--duration 0.1]
-[--naive-window 0.003] [--naive-sims verilator,icarus]``.
+[--naive-window 0.005] [--naive-sims verilator,icarus]``.
 
 1. **Closed loop vs free-running** (goal >= 70 %): simulated FPGA cycles per wall second of the
    closed-loop Experiment 2 window (``--duration`` s, MDDS; loop part only, after configuration)
-   and of the same build free-running for as many cycles with one Python wake.
+   and of the same build free-running for as many cycles with one Python wake (on Verilator
+   also a build without profile-guided optimisation, ``BuildConfig(pgo=False)``).
 2. **Full experiment** (goal: 1 s at 50 MHz in <= 60 s on Verilator): ``--duration 1.0`` measures
    it; the loop part's wall time and the whole process's (build check, configuration, result
    transfer) are printed, with the 1-minute load average before and after.
@@ -14,7 +15,8 @@ Usage: ``.venv/bin/python bench/bench_cosim.py [--sim verilator] [--duration 0.1
    (:mod:`deltaservo.sim.cosim.naive`: ``Clock(impl="py")`` and one Python wake per encoder edge,
    same core, plant, firmware model and time base). The two runs must agree on every latched
    count, ISR command and plant voltage (asserted, so both did the same work); the ratio is of
-   loop cycles per wall second.
+   loop cycles per wall second. Both builds use the same Verilator flags; the fast one also has
+   PGO (the naive one cannot be trained without its Python clock; its cost is Python's anyway).
 """
 
 import argparse
@@ -42,10 +44,16 @@ def closed_vs_free(sim: str, duration_s: float, tmp: str) -> None:
     b = build(BuildConfig(output="dac", simulator=sim, sample_rate_hz=1000.0))
     free = b.run("deltaservo.sim.cosim.closed_loop", f"{tmp}/free-{sim}",
                  {"kind": "free_run", "cycles": m["loop_cycles"]})["cycles_per_s"]
+    pgo_note = ""
+    if sim == "verilator":  # the same free run on a build without profile-guided optimisation
+        nb = build(BuildConfig(output="dac", simulator=sim, sample_rate_hz=1000.0, pgo=False))
+        nopgo = nb.run("deltaservo.sim.cosim.closed_loop", f"{tmp}/free-nopgo",
+                       {"kind": "free_run", "cycles": m["loop_cycles"]})["cycles_per_s"]
+        pgo_note = f" (without PGO {nopgo / 1e3:.0f} k cycles/s)"
     print(f"[1,2] {sim}, trajectory/mdds {duration_s:g} s: closed loop {closed / 1e3:.0f} k cycles/s "
           f"({m['loop_cycles']} loop cycles in {m['loop_wall_s']:.1f} s; {m['python_wakes']} wakes, "
           f"{m['bus_accesses']} bus accesses, {m['encoder_edges']} encoder edges; whole process "
-          f"{process_s:.1f} s), free-running {free / 1e3:.0f} k cycles/s, ratio {closed / free:.0%}; "
+          f"{process_s:.1f} s), free-running {free / 1e3:.0f} k cycles/s{pgo_note}, ratio {closed / free:.0%}; "
           f"1 s (50 M cycles) would take about {50e6 / closed:.0f} s of loop; {load0} before, {_load()} after")
 
 
@@ -81,7 +89,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sim", default="verilator", choices=SIMULATORS)
     ap.add_argument("--duration", type=float, default=0.1, help="closed-loop window for figures 1-2 (s; 0 skips)")
-    ap.add_argument("--naive-window", type=float, default=0.003, help="window of figure 3 (s; 0 skips)")
+    ap.add_argument("--naive-window", type=float, default=0.005, help="window of figure 3 (s; 0 skips)")
     ap.add_argument("--naive-sims", default="verilator", help="comma-separated simulators for figure 3")
     a = ap.parse_args()
     sims = [s for s in a.naive_sims.split(",") if s]

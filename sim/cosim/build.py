@@ -29,7 +29,7 @@ from deltaservo.hdl.regmap import build_register_map, DEFAULT_CLK_HZ, DEFAULT_PW
 from deltaservo.sim.cosim.tb_top import TB_NAME, render_tb_top
 
 __all__ = ["SIMULATORS", "BuildConfig", "Build", "CosimError", "build", "default_cache_dir",
-           "verilator_bin_dir", "merge_clocked_processes", "JOB_FILE", "RESULT_FILE"]
+           "verilator_bin_dir", "merge_clocked_processes", "JOB_FILE", "RESULT_FILE", "PGO_TRAIN_CYCLES"]
 
 SIMULATORS = ("icarus", "verilator")
 #: job description the test body reads from its working directory
@@ -43,6 +43,14 @@ RESULT_FILE = "cosim_result.json"
 #: (every register has an initialiser, so the X options change no value)
 VERILATOR_ARGS = ("--timing", "-Wno-fatal", "-CFLAGS", "-std=c++20 -O3", "--x-assign", "fast",
                   "--x-initial", "fast", "--noassert", "-O3")
+#: GCC profile-guided optimisation of Verilator builds (``BuildConfig.pgo``): an instrumented
+#: build, a training run of the same testbench free-running for PGO_TRAIN_CYCLES (the closed loop
+#: spends almost all of its cycles that way), then the build with the profile. Measured side by
+#: side (bench/bench_cosim.py method): free-running 849 -> 1224 k cycles/s, the closed loop 790 ->
+#: 1142 k cycles/s (+44 %), for about 1 minute more build time.
+PGO_TRAIN_CYCLES = 1_000_000
+PGO_GENERATE_ARGS = ("-CFLAGS", "-fprofile-generate -fprofile-update=single", "-LDFLAGS", "-fprofile-generate")
+PGO_USE_ARGS = ("-CFLAGS", "-fprofile-use -fprofile-correction -Wno-missing-profile")
 
 
 _CLOCKED_NBA = re.compile(r"^  always @\(posedge clk\)\n    ([^\n;]*<=[^\n]*;)\n", re.M)
@@ -88,9 +96,11 @@ def verilator_bin_dir() -> Path:
 @dataclass(frozen=True)
 class BuildConfig:
     """One build: the core parameters of :func:`deltaservo.hdl.generate.render`, the simulator
-    (``"icarus"`` or ``"verilator"``), whether waveforms can be recorded (FST) and ``naive``:
+    (``"icarus"`` or ``"verilator"``), whether waveforms can be recorded (FST), ``naive``:
     the benchmark's reference testbench (clock and encoder pins driven from Python, see
-    :func:`~deltaservo.sim.cosim.tb_top.render_tb_top`; run it with :mod:`deltaservo.sim.cosim.naive`)."""
+    :func:`~deltaservo.sim.cosim.tb_top.render_tb_top`; run it with :mod:`deltaservo.sim.cosim.naive`),
+    and ``pgo``: profile-guided C++ optimisation (:data:`PGO_TRAIN_CYCLES`; Verilator builds
+    without waves and not naive only, ignored otherwise)."""
 
     n_axes: int = 3
     clk_hz: int = DEFAULT_CLK_HZ
@@ -100,14 +110,21 @@ class BuildConfig:
     simulator: str = "icarus"
     waves: bool = False
     naive: bool = False
+    pgo: bool = True
 
     def __post_init__(self):
         if self.simulator not in SIMULATORS:
             raise ValueError(f"simulator must be one of {', '.join(SIMULATORS)}, not {self.simulator!r}")
         if not isinstance(self.waves, bool):
             raise ValueError(f"waves must be True or False, not {self.waves!r}")
-        if not isinstance(self.naive, bool):
-            raise ValueError(f"naive must be True or False, not {self.naive!r}")
+        for name in ("naive", "pgo"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be True or False, not {getattr(self, name)!r}")
+
+    @property
+    def uses_pgo(self) -> bool:
+        """Whether :func:`build` compiles this configuration with profile-guided optimisation."""
+        return self.pgo and self.simulator == "verilator" and not self.waves and not self.naive
 
     def core_params(self) -> dict:
         return {"n_axes": self.n_axes, "clk_hz": self.clk_hz, "output": self.output,
@@ -115,11 +132,12 @@ class BuildConfig:
 
     def folder_name(self) -> str:
         fields = asdict(self)
-        if not self.naive:  # the folders of the usual builds keep their names
-            del fields["naive"]
+        for name, default in (("naive", False), ("pgo", True)):  # the usual folders keep their names
+            if fields[name] == default:
+                del fields[name]
         digest = hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:10]
         return (f"{self.simulator}-{self.n_axes}ax-{self.output}{'-waves' if self.waves else ''}"
-                f"{'-naive' if self.naive else ''}-{digest}")
+                f"{'-naive' if self.naive else ''}{'' if self.pgo else '-nopgo'}-{digest}")
 
 
 #: Verilator control file: only the testbench top's signals are visible to VPI. The runner's
@@ -217,6 +235,20 @@ class Build:
         return result
 
 
+def _pgo_build(config, build_dir: Path, regmap, runner, build_args: list, args: dict) -> None:
+    # gcc keeps the profile next to each object (*.gcda): train and rebuild in the same folder
+    for p in build_dir.glob("*.gcda"):
+        p.unlink()
+    runner.build(build_args=build_args + list(PGO_GENERATE_ARGS), **args)
+    Build(config, build_dir, regmap, runner).run(
+        "deltaservo.sim.cosim.closed_loop", build_dir / "pgo-train", {"kind": "free_run", "cycles": PGO_TRAIN_CYCLES})
+    if not any(build_dir.glob("*.gcda")):
+        raise CosimError(f"the PGO training run left no profile in {build_dir}")
+    for p in [*build_dir.glob("*.o"), build_dir / TB_NAME]:
+        p.unlink(missing_ok=True)
+    runner.build(build_args=build_args + list(PGO_USE_ARGS), **args)
+
+
 def build(config: BuildConfig | None = None, cache_dir=None, *, verbose: bool = False) -> Build:
     """Generate and compile ``config`` (default: 3 axes, 50 MHz, DAC + PWM, Icarus) in
     ``cache_dir / config.folder_name()``; a second call with the same configuration reuses it."""
@@ -261,8 +293,9 @@ def build(config: BuildConfig | None = None, cache_dir=None, *, verbose: bool = 
             runner.build(**args)
         else:
             build_args = list(VERILATOR_ARGS) + (["--trace-fst"] if config.waves else [])
+            pgo = [PGO_TRAIN_CYCLES, PGO_GENERATE_ARGS, PGO_USE_ARGS] if config.uses_pgo else None
             stamp_text = json.dumps({"sources": [p.read_text() for p in (vlt, core_v, tb_v)], "args": build_args,
-                                     "waves": config.waves, "python": sys.version}, sort_keys=True)
+                                     "waves": config.waves, "python": sys.version, "pgo": pgo}, sort_keys=True)
             stamp = hashlib.sha256(stamp_text.encode()).hexdigest()
             stamp_file = build_dir / "build.stamp"
             binary = build_dir / TB_NAME
@@ -271,7 +304,10 @@ def build(config: BuildConfig | None = None, cache_dir=None, *, verbose: bool = 
                 saved = os.environ.get("MAKEFLAGS")
                 os.environ["MAKEFLAGS"] = ((saved + " ") if saved else "") + "CFG_CXXFLAGS_PCH_I=-include"
                 try:
-                    runner.build(build_args=build_args, **args)
+                    if config.uses_pgo:
+                        _pgo_build(config, build_dir, rm, runner, build_args, args)
+                    else:
+                        runner.build(build_args=build_args, **args)
                 finally:
                     if saved is None:
                         os.environ.pop("MAKEFLAGS", None)
