@@ -140,10 +140,22 @@ class BuildConfig:
                 f"{'-naive' if self.naive else ''}{'' if self.pgo else '-nopgo'}-{digest}")
 
 
-#: Verilator control file: only the testbench top's signals are visible to VPI. The runner's
-#: blanket --public-flat-rw (dropped below) makes every Amaranth wire public and the model
-#: about 9x slower (measured 4.2 M -> 0.47 M cycles/s on this core).
-VERILATOR_CONTROL = f'`verilator_config\npublic_flat_rw -module "{TB_NAME}" -var "*"\n'
+#: testbench signals Python writes (rw) and only reads (rd), by name pattern (see tb.py, naive.py)
+_PUBLIC_RW = ("clk", "bus_adr", "bus_dat_w", "bus_sel", "bus_cyc", "bus_stb", "bus_we", "estop_n",
+              "enc_index_in", "enc_load", "inj_load", "enc_a_in", "enc_b_in", "enc_target_*",
+              "enc_first_*", "enc_spacing_*", "enc_phase_*", "inj_first_*", "inj_len_*", "inj_period_*",
+              "inj_count_*", "inj_mask_*")
+_PUBLIC_RD = ("bus_dat_r", "bus_ack", "irq", "drive_enable", "enc_cur_*", "dac_code", "dac_powered",
+              "dac_range_ok", "dac_ldac_count_*", "dac_ldac_cycle_*", "dac_frames_*", "dac_bad_frames_*",
+              "pwm_acc_*")
+#: Verilator control file: only the testbench signals Python uses are visible to VPI, writable
+#: only where Python writes them. The runner's blanket --public-flat-rw (dropped below) makes every
+#: Amaranth wire public and the model about 9x slower (measured 4.2 M -> 0.47 M cycles/s on this
+#: core); every cosim_tb signal public-rw (the emulators' and the DAC receiver's internals too)
+#: cost 18 % (free-running 1036 -> 846 k cycles/s, side by side, without PGO).
+VERILATOR_CONTROL = "`verilator_config\n" + "".join(
+    f'public_flat_{mode} -module "{TB_NAME}" -var "{pattern}"\n'
+    for mode, patterns in (("rw", _PUBLIC_RW), ("rd", _PUBLIC_RD)) for pattern in patterns)
 
 
 def _verilator_runner():
