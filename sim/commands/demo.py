@@ -60,6 +60,6 @@ def run(args) -> int:
             from deltaservo.sim.cosim import demo as cosim_demo
 
             _section("Co-simulation: generated Verilog + firmware model + robot")
-            cosim_demo.run(params, out / "cosim")
+            cosim_demo.run(params, out / "cosim", config=args.config)
     print(f"\nwrote {out}/")
     return 0

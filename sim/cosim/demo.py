@@ -11,9 +11,10 @@ __all__ = ["run", "DEMO_WINDOW_S"]
 DEMO_WINDOW_S = 0.1
 
 
-def run(params, out_dir) -> bool:
+def run(params, out_dir, config: str | None = None) -> bool:
     """Co-simulate ``DEMO_WINDOW_S`` of the trajectory with MDDS (Verilator) into ``out_dir``;
-    print the comparison with the model backend; return whether they are identical."""
+    print both metrics tables and the comparison with the model backend; return whether they are
+    identical. ``config`` is the robot TOML that ``params`` came from (None: the defaults)."""
     import pathlib
 
     import numpy as np
@@ -25,11 +26,14 @@ def run(params, out_dir) -> bool:
 
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    r = run_cosim("trajectory", "mdds", simulator="verilator", duration_s=DEMO_WINDOW_S, out_dir=out)
+    r = run_cosim("trajectory", "mdds", simulator="verilator", duration_s=DEMO_WINDOW_S, config=config,
+                  out_dir=out)
     report.write_csv(r, out / "mdds_cosim.csv")
     mod = run_model(dataclasses.replace(EXPERIMENTS["trajectory"], duration_s=DEMO_WINDOW_S), "mdds", params)
     same = np.array_equal(mod.counts, r.counts) and np.array_equal(mod.meta["plant_voltage_v"],
                                                                     r.meta["plant_voltage_v"])
+    for run in (mod, r):
+        print(report.format_table([report.summarize(run, params)]))
     m = r.meta
     print(f"{DEMO_WINDOW_S * 1000:.0f} ms of trajectory/mdds on Verilator: {m['loop_cycles']} cycles in "
           f"{m['loop_wall_s']:.1f} s; model backend {'identical sample for sample' if same else 'DIFFERS'}")
