@@ -9,7 +9,6 @@ or in this harness.
 """
 
 import dataclasses
-import importlib.util
 
 import numpy as np
 import pytest
@@ -46,15 +45,7 @@ def _assert_identical(cos, mod):
     assert cos.meta["irq_low_at_isr"] == []
 
 
-def _controllers():
-    out = ["mdds"]
-    marks = [] if importlib.util.find_spec("deltaservo.dsp.qpid") else \
-        [pytest.mark.skip(reason="deltaservo.dsp.qpid (fixed-point PID) not written yet")]
-    out.append(pytest.param("pid-tuned", marks=marks))
-    return out
-
-
-@pytest.mark.parametrize("controller", _controllers())
+@pytest.mark.parametrize("controller", ["mdds", "pid-tuned"])
 @pytest.mark.parametrize("experiment", [pytest.param("step", marks=pytest.mark.xdist_group("cosim-step")),
                                         pytest.param("trajectory", marks=pytest.mark.xdist_group("cosim-traj"))])
 def test_closed_loop_matches_the_model_backend_bit_for_bit(experiment, controller, tmp_path, cosim_cache,
