@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import traceback
 
-from deltaservo.hdl.top import DAC_CHANNELS
 from deltaservo.sim.cosim.closed_loop import _read_job, _write_result, closed_loop
 from deltaservo.sim.cosim.tb import Testbench
 from deltaservo.sim.cosim.tb_top import half_period_ps, quadrature_pins
@@ -32,26 +31,11 @@ class NaiveTestbench(Testbench):
     """:class:`~deltaservo.sim.cosim.tb.Testbench` for a naive build: Python clock, encoder pins
     written from Python at every edge (``wakes`` counts the edge wakes too, not the clock's)."""
 
-    def __init__(self, dut, n_axes: int, clk_hz: int, has_dac: bool, has_pwm: bool):
-        from cocotb.utils import get_sim_steps
-
-        # not Testbench.__init__: the emulator's ports do not exist in this build
-        self.dut = dut
-        self.n_axes = n_axes
-        self.clk_hz = clk_hz
-        self.has_dac = has_dac
-        self.has_pwm = has_pwm
-        self.period_steps = get_sim_steps(2 * half_period_ps(clk_hz), "ps")
-        self._wakes = 0
-        if has_dac:
-            self._n_dacs = -(-n_axes // DAC_CHANNELS)
-            self._dac_code = dut.dac_code
-            self._dac_ok = (dut.dac_powered, dut.dac_range_ok)
-        if has_pwm:
-            self._pwm_acc = [getattr(dut, f"pwm_acc_{i}") for i in range(n_axes)]
-        self._count = [0] * n_axes
-        self._phase = [0] * n_axes
-        self._window_id = [0] * n_axes
+    def _init_encoders(self) -> None:
+        # no HDL emulator in this build: the pins are driven from Python
+        self._count = [0] * self.n_axes
+        self._phase = [0] * self.n_axes
+        self._window_id = [0] * self.n_axes
         self._a = self._b = 0
         self._clock = None
 

@@ -45,17 +45,21 @@ class Testbench:
         self.has_dac = has_dac
         self.has_pwm = has_pwm
         self.period_steps = get_sim_steps(2 * half_period_ps(clk_hz), "ps")
-        self._enc_load = 0
-        self._inj_load = 0
-        self._enc = [(getattr(dut, f"enc_target_{i}"), getattr(dut, f"enc_first_{i}"),
-                      getattr(dut, f"enc_spacing_{i}")) for i in range(n_axes)]
         self._wakes = 0
+        self._init_encoders()
         if has_dac:
             self._n_dacs = -(-n_axes // DAC_CHANNELS)
             self._dac_code = dut.dac_code
             self._dac_ok = (dut.dac_powered, dut.dac_range_ok)
         if has_pwm:
             self._pwm_acc = [getattr(dut, f"pwm_acc_{i}") for i in range(n_axes)]
+
+    def _init_encoders(self) -> None:
+        """Handles of the HDL encoder emulators (a build without them overrides this)."""
+        self._enc_load = 0
+        self._inj_load = 0
+        self._enc = [(getattr(self.dut, f"enc_target_{i}"), getattr(self.dut, f"enc_first_{i}"),
+                      getattr(self.dut, f"enc_spacing_{i}")) for i in range(self.n_axes)]
 
     # --- time base --------------------------------------------------------------------------
     @property
