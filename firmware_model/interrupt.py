@@ -36,7 +36,7 @@ from typing import Any
 
 from deltaservo.dsp.target import CycleCounter, Target
 from deltaservo.firmware_model.bus import Bus, FirmwareProgram, Transaction
-from deltaservo.firmware_model.timebase import TimeBase
+from deltaservo.firmware_model.timebase import COMMIT_PULSE_LATENCY_CYCLES, TimeBase
 from deltaservo.hdl.formats import COMMAND_MAX, COMMAND_MIN, POSITION_BITS
 from deltaservo.hdl.regmap import RegisterMap
 
@@ -235,7 +235,8 @@ class ServoFirmware:
         if tb.commit_is_late(commit.fpga_cycle, tb.strobe_cycle(k), self.apply_delay_cycles):
             misses.append(DeadlineMiss(
                 k, "late_commit", f"commit written in cycle {commit.fpga_cycle}, phase "
-                f"{commit.fpga_cycle + 1 - tb.strobe_cycle(k)} >= apply point {self.apply_delay_cycles}"))
+                f"{commit.fpga_cycle + COMMIT_PULSE_LATENCY_CYCLES - tb.strobe_cycle(k)} >= apply point "
+                f"{self.apply_delay_cycles}"))
         if misses and self.strict:
             raise DeadlineMissedError(misses[0])
         dsp = bus.dsp_cycle

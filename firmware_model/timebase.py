@@ -41,13 +41,13 @@ Rules
    (``irq_cycle``). A bus access the firmware starts ``d`` DSP cycles after that is issued (its
    Wishbone request raised) in FPGA cycle ``irq_cycle + ceil(d · clk_hz / dsp_clock_hz)``
    (:meth:`TimeBase.dsp_to_fpga_cycle`, exact rational arithmetic): never earlier than the DSP
-   asks. A Wishbone access takes :data:`BUS_ACCESS_CYCLES` = 2 clocks (request in ``n``, ack and
-   read data in ``n + 1``; the next request in ``n + 2`` at the earliest); when the DSP would
-   start one sooner, it stalls until ``n + 2`` (an XREADY wait) and the stall is charged to the
-   interrupt (:meth:`TimeBase.fpga_to_dsp_cycle` gives its DSP cycle). A read returns the register
-   as it is in cycle ``n``; a write takes effect on the edge ending ``n`` (a TRIGGER pulse is in
-   cycle ``n + 1``).
-6. **Commit and apply.** A TRIGGER.commit written in cycle ``n`` pulses in ``n + 1``. With
+   asks. A Wishbone access takes :data:`BUS_ACCESS_CYCLES` = 3 clocks (request in ``n``, one
+   wait state, ack and read data in ``n + 2``; the next request in ``n + 3`` at the earliest); when
+   the DSP would start one sooner, it stalls until ``n + 3`` (an XREADY wait) and the stall is
+   charged to the interrupt (:meth:`TimeBase.fpga_to_dsp_cycle` gives its DSP cycle). A read
+   returns the register as it is in cycle ``n``; a write is in its register from cycle ``n + 2``
+   (:data:`~deltaservo.hdl.regmap.WRITE_EFFECT_CYCLES`; a TRIGGER pulse is in cycle ``n + 2``).
+6. **Commit and apply.** A TRIGGER.commit written in cycle ``n`` pulses in ``n + 2``. With
    APPLY_DELAY_CYCLES ``d >= 1`` it is late when the pulse's phase (cycles after the strobe) is
    ``>= d`` (:meth:`TimeBase.commit_is_late`); a late or missing commit is a missed deadline the
    firmware model reports. With ``d = 0`` the set is applied 2 cycles after the pulse.
@@ -59,7 +59,7 @@ import math
 from dataclasses import dataclass
 from fractions import Fraction
 
-from deltaservo.hdl.regmap import DEFAULT_CLK_HZ, DEFAULT_FILTER_CYCLES
+from deltaservo.hdl.regmap import BUS_ACCESS_CYCLES, DEFAULT_CLK_HZ, DEFAULT_FILTER_CYCLES, WRITE_EFFECT_CYCLES
 
 __all__ = [
     "TimeBaseError",
@@ -78,12 +78,10 @@ __all__ = [
 
 #: (a, b) pin levels of x4 count c: QUADRATURE_STATES[c % 4]; A leads B when counting up
 QUADRATURE_STATES = ((0, 0), (1, 0), (1, 1), (0, 1))
-#: clocks one Wishbone classic access occupies (request n, registered ack n + 1)
-BUS_ACCESS_CYCLES = 2
 #: strobe cycle -> first cycle the irq pin is high
 IRQ_LATENCY_CYCLES = 1
-#: TRIGGER write request cycle -> its one-clock pulse
-COMMIT_PULSE_LATENCY_CYCLES = 1
+#: TRIGGER write request cycle -> its one-clock pulse (the bank's write latency)
+COMMIT_PULSE_LATENCY_CYCLES = WRITE_EFFECT_CYCLES
 
 
 class TimeBaseError(ValueError):

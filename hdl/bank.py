@@ -6,17 +6,22 @@ registers are ``data.ArrayLayout(unsigned(width), n_axes)`` views, indexed by ax
 ======  =====================================================================================
 RO      ``name: In(width)`` value the core shows (constant registers have no port)
 RW      ``name: Out(width)`` stored value (reset = map reset); ``name_wstb: Out(1 or n_axes)``
-        one-clock pulse on the clock after a write, when ``name`` already holds the new value
-WO      ``name: Out(width)`` one-clock pulse of the bits written 1 (the clock after the write)
+        one-clock pulse in the first clock ``name`` holds a written value
+WO      ``name: Out(width)`` one-clock pulse of the bits written 1 (in clock *n + 2*)
 W1C     ``name: Out(width)`` sticky bits; ``name_set: In(width)`` sets bits (set wins over a
         clear in the same clock). ``BUS_ERROR`` bits are also set by the bank itself.
 ======  =====================================================================================
 
-Bus timing (all in ``sync`` clocks): a request (``cyc & stb``) in clock *n* is acknowledged in
-clock *n + 1* with ``dat_r`` from a register (no combinational path from the request to
-``dat_r``/``ack``); the master must drop ``stb`` or start a new request after ``ack``. A write
-takes effect on the edge that ends clock *n*. ``sel`` byte enables apply to RW, WO and W1C
-registers. Unmapped reads return :data:`~deltaservo.hdl.regmap.UNMAPPED_READ_VALUE`; reads of WO
+Bus timing (all in ``sync`` clocks; one wait state): a request (``cyc & stb``) in clock *n* is
+acknowledged in clock *n + 2* (:data:`BUS_ACCESS_CYCLES` = 3 clocks per access, the next request may
+start in *n + 3*); ``dat_r`` comes from a register and holds the word as it was in clock *n*. The
+request is registered first (address decoded into one flip-flop per writable register), so no
+path runs from the bus pins through the decoder into a register's enable or the read multiplexer's
+last stage. A write takes effect on the edge that ends clock *n + 1*: the register holds the new
+value from clock *n + 2* (:data:`WRITE_EFFECT_CYCLES`), as do BUS_ERROR flags raised by the access.
+The master must hold ``stb`` until ``ack``; requests are not pipelined. ``sel`` byte enables
+apply to RW, WO and W1C registers. Unmapped reads return
+:data:`~deltaservo.hdl.regmap.UNMAPPED_READ_VALUE`; reads of WO
 registers return 0; error cases are listed in :mod:`deltaservo.hdl.regmap`.
 """
 
@@ -27,9 +32,14 @@ from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
 from deltaservo.hdl.formats import BUS_DATA_BITS
-from deltaservo.hdl.regmap import UNMAPPED_READ_VALUE, Access, RegisterMap
+from deltaservo.hdl.regmap import (BUS_ACCESS_CYCLES, UNMAPPED_READ_VALUE, WRITE_EFFECT_CYCLES, Access,
+                                    RegisterMap)
 
-__all__ = ["wishbone_signature", "RegisterBank", "BankParameterError", "port_name"]
+__all__ = ["wishbone_signature", "RegisterBank", "BankParameterError", "port_name", "READ_BLOCK_BITS",
+           "BUS_ACCESS_CYCLES", "WRITE_EFFECT_CYCLES"]
+
+#: The read multiplexer selects within blocks of 2**READ_BLOCK_BITS word addresses first.
+READ_BLOCK_BITS = 3
 
 
 def wishbone_signature(addr_width: int) -> wiring.Signature:
@@ -72,13 +82,13 @@ class RegisterBank(wiring.Component):
     Reset: RW registers hold the map's reset values, WO pulses and W1C bits are 0, ``ack`` is 0.
 
     ``lookahead``: names of RW registers that also get a ``name_next: Out(shape)`` port, the
-    value ``name`` will hold in the next cycle (``name`` itself while no write to it is decoded,
-    the written bytes merged in during the write request's clock). Combinational from the bus,
-    for users that must compare against a register one clock early. The same merge in parts,
+    value ``name`` will hold in the next cycle (``name`` itself while no write to it is staged,
+    the written bytes merged in during clock *n + 1* of the write). One LUT level from the
+    stage flip-flops, for users that must compare against a register one clock early. The same merge in parts,
     for users that compare each candidate byte first and select after (shorter paths):
     ``name_write_lanes: Out(ceil(width / 8))`` (per-axis: an ``ArrayLayout`` of those), byte
     ``k`` of ``name_next`` comes from ``name_write_data`` when bit ``k`` is 1, else from
-    ``name``; ``name_write_data: Out(width)``, the bus ``dat_w`` (shared by every axis).
+    ``name``; ``name_write_data: Out(width)``, the staged ``dat_w`` (shared by every axis).
     """
 
     def __init__(self, regmap: RegisterMap, *, lookahead=()):
@@ -125,44 +135,74 @@ class RegisterBank(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         bus, rm = self.bus, self.regmap
+        aw = rm.addr_width
         ack = Signal()
+        busy = Signal()  # clock n + 1 of an access: the request sits in the stage registers
         dat_r = Signal(BUS_DATA_BITS)
         m.d.comb += [bus.ack.eq(ack), bus.dat_r.eq(dat_r)]
 
         req = Signal()
-        m.d.comb += req.eq(bus.cyc & bus.stb & ~ack)
-        m.d.sync += ack.eq(req)
-        byte_mask = Cat(*[bus.sel[i].replicate(8) for i in range(BUS_DATA_BITS // 8)])
-        wdata = Signal(BUS_DATA_BITS)
-        m.d.comb += wdata.eq(bus.dat_w & byte_mask)
+        m.d.comb += req.eq(bus.cyc & bus.stb & ~busy & ~ack)
+        m.d.sync += [busy.eq(req), ack.eq(busy)]
 
+        # Stage 1 (edge ending clock n): the request, with the address decoded once into one
+        # flip-flop per writable register and per error case, so clock n + 1 starts from
+        # flip-flops and no bus decode sits in front of a write enable or a lookahead compare.
+        p_we = Signal()
+        p_sel = Signal(BUS_DATA_BITS // 8)
+        p_dat = Signal(BUS_DATA_BITS)
+        m.d.sync += [p_we.eq(bus.we), p_sel.eq(bus.sel), p_dat.eq(bus.dat_w)]
+        p_mask = Cat(*[p_sel[i].replicate(8) for i in range(BUS_DATA_BITS // 8)])
+        p_wdata = Signal(BUS_DATA_BITS)
+        m.d.comb += p_wdata.eq(p_dat & p_mask)
+
+        hit = {}  # address -> stage flip-flop: a write to it is in clock n + 1
+        for placed in rm.registers:
+            if placed.register.access is not Access.RO:
+                hit[placed.address] = Signal(name=f"{placed.label.lower()}_whit")
         err = {"unmapped_read": Signal(), "unmapped_write": Signal(), "ro_write": Signal()}
+        decode = {k: Signal(name=f"{k}_decode") for k in err}
+        decode_hit = {a: Signal(name=f"{s.name}_decode") for a, s in hit.items()}
+        with m.If(req):
+            with m.Switch(bus.adr):
+                for placed in rm.registers:
+                    with m.Case(placed.address):
+                        if placed.register.access is Access.RO:
+                            m.d.comb += decode["ro_write"].eq(bus.we)
+                        else:
+                            m.d.comb += decode_hit[placed.address].eq(bus.we)
+                with m.Default():
+                    m.d.comb += [decode["unmapped_write"].eq(bus.we),
+                                 decode["unmapped_read"].eq(~bus.we)]
+        m.d.sync += [err[k].eq(decode[k]) for k in err]
+        m.d.sync += [hit[a].eq(decode_hit[a]) for a in hit]
 
-        # strobes default to 0 every clock
+        # Stage 2 (edge ending clock n + 1): the write takes effect.
         for placed in rm.registers:
             reg = placed.register
-            if reg.access is Access.WO:
-                m.d.sync += self._port(placed).eq(0)
-            elif reg.access is Access.RW:
+            value = self._port(placed) if not (reg.access is Access.RO) else None
+            if reg.access is Access.RW:
+                h = hit[placed.address]
+                # one flip-flop enable per byte lane: no per-bit merge logic
+                for lane in range(-(-reg.width // 8)):
+                    lo, hi = 8 * lane, min(8 * lane + 8, reg.width)
+                    with m.If(h & p_sel[lane]):
+                        m.d.sync += value[lo:hi].eq(p_dat[lo:hi])
                 stb = getattr(self, port_name(reg.name) + "_wstb")
-                m.d.sync += (stb[placed.axis] if placed.axis is not None else stb).eq(0)
+                m.d.sync += (stb[placed.axis] if placed.axis is not None else stb).eq(h)
+            elif reg.access is Access.WO:
+                m.d.sync += value.eq(Mux(hit[placed.address], p_wdata[:reg.width], 0))
+            elif reg.access is Access.W1C:
+                # hardware sets (bank errors included), bus clears; set wins
+                setp = getattr(self, port_name(reg.name) + "_set")
+                setv = setp[placed.axis].as_value() if placed.axis is not None else setp
+                if reg.name == "BUS_ERROR":
+                    setv = setv | self._bus_error_bits(reg, err)
+                clear = Signal(reg.width, name=f"{placed.label.lower()}_clear")
+                m.d.comb += clear.eq(Mux(hit[placed.address], p_wdata[:reg.width], 0))
+                m.d.sync += value.eq((value & ~clear) | setv)
 
-        # W1C: hardware sets (bank errors included), bus clears; set wins
-        w1c_clear = {}
-        for placed in rm.registers:
-            reg = placed.register
-            if reg.access is not Access.W1C:
-                continue
-            value = self._port(placed)
-            setp = getattr(self, port_name(reg.name) + "_set")
-            setv = setp[placed.axis].as_value() if placed.axis is not None else setp
-            if reg.name == "BUS_ERROR":
-                setv = setv | self._bus_error_bits(reg, err)
-            clear = Signal(reg.width, name=f"{placed.label.lower()}_clear")
-            w1c_clear[placed.address] = clear
-            m.d.sync += value.eq((value & ~clear) | setv)
-
-        # lookahead: the stored value with this cycle's write merged in (per byte lane)
+        # lookahead: the stored value with the staged write merged in (per byte lane)
         for placed in rm.registers:
             reg = placed.register
             if reg.name not in self.lookahead:
@@ -174,50 +214,50 @@ class RegisterBank(wiring.Component):
             lanes = getattr(self, port_name(reg.name) + "_write_lanes")
             lanes = lanes[placed.axis] if placed.axis is not None else lanes
             if placed.axis in (None, 0):
-                m.d.comb += getattr(self, port_name(reg.name) + "_write_data").eq(bus.dat_w[:reg.width])
-            hit = req & bus.we & (bus.adr == placed.address)
+                m.d.comb += getattr(self, port_name(reg.name) + "_write_data").eq(p_dat[:reg.width])
             for lane in range(-(-reg.width // 8)):
                 lo, hi = 8 * lane, min(8 * lane + 8, reg.width)
-                m.d.comb += [lanes[lane].eq(hit & bus.sel[lane]),
-                             nxt[lo:hi].eq(Mux(lanes[lane], bus.dat_w[lo:hi], value[lo:hi]))]
+                m.d.comb += [lanes[lane].eq(hit[placed.address] & p_sel[lane]),
+                             nxt[lo:hi].eq(Mux(lanes[lane], p_dat[lo:hi], value[lo:hi]))]
 
-        with m.If(req & bus.we):
-            with m.Switch(bus.adr):
-                for placed in rm.registers:
-                    reg = placed.register
-                    with m.Case(placed.address):
-                        if reg.access is Access.RO:
-                            m.d.comb += err["ro_write"].eq(1)
-                        elif reg.access is Access.RW:
-                            value = self._port(placed)
-                            # one flip-flop enable per byte lane: no per-bit merge logic
-                            for lane in range(-(-reg.width // 8)):
-                                lo, hi = 8 * lane, min(8 * lane + 8, reg.width)
-                                with m.If(bus.sel[lane]):
-                                    m.d.sync += value[lo:hi].eq(bus.dat_w[lo:hi])
-                            stb = getattr(self, port_name(reg.name) + "_wstb")
-                            m.d.sync += (stb[placed.axis] if placed.axis is not None else stb).eq(1)
-                        elif reg.access is Access.WO:
-                            m.d.sync += self._port(placed).eq(wdata[:reg.width])
-                        else:
-                            m.d.comb += w1c_clear[placed.address].eq(wdata[:reg.width])
-                with m.Default():
-                    m.d.comb += err["unmapped_write"].eq(1)
-
-        with m.If(req & ~bus.we):
-            with m.Switch(bus.adr):
-                for placed in rm.registers:
-                    reg = placed.register
-                    with m.Case(placed.address):
-                        if reg.access is Access.WO:
-                            m.d.sync += dat_r.eq(0)
-                        elif reg.constant:
-                            m.d.sync += dat_r.eq(reg.reset)
-                        else:
-                            m.d.sync += dat_r.eq(self._port(placed))
-                with m.Default():
-                    m.d.sync += dat_r.eq(UNMAPPED_READ_VALUE)
-                    m.d.comb += err["unmapped_read"].eq(1)
+        # Read, in two halves. Clock n: within each block of 2**READ_BLOCK_BITS addresses the low
+        # address bits select the word, registered as 0 unless the request is a read of that block
+        # (a synchronous reset, no logic); so the value read is the register as it is in clock n.
+        # Clock n + 1: one OR over the blocks into dat_r.
+        bb = min(READ_BLOCK_BITS, aw)
+        by_block = {}
+        for placed in rm.registers:
+            by_block.setdefault(placed.address >> bb, []).append(placed)
+        rd = req & ~bus.we
+        words = []
+        for blk in range(1 << (aw - bb)):
+            regs = by_block.get(blk)
+            if not regs:
+                continue
+            word = Signal(BUS_DATA_BITS, name=f"read_block_{blk}")
+            words.append(word)
+            with m.If(rd & (bus.adr[bb:] == blk)):
+                with m.Switch(bus.adr[:bb]):
+                    for placed in regs:
+                        reg = placed.register
+                        with m.Case(placed.address & ((1 << bb) - 1)):
+                            if reg.access is Access.WO:
+                                m.d.sync += word.eq(0)
+                            elif reg.constant:
+                                m.d.sync += word.eq(reg.reset)
+                            else:
+                                m.d.sync += word.eq(self._port(placed))
+                    with m.Default():
+                        m.d.sync += word.eq(UNMAPPED_READ_VALUE)
+            with m.Else():
+                m.d.sync += word.eq(0)
+        unmapped_block = Signal()
+        m.d.sync += unmapped_block.eq(rd & ~Cat(*[bus.adr[bb:] == blk for blk in by_block]).any())
+        merged = Mux(unmapped_block, UNMAPPED_READ_VALUE, 0)
+        for word in words:
+            merged = merged | word
+        with m.If(busy & ~p_we):
+            m.d.sync += dat_r.eq(merged)
         return m
 
     @staticmethod

@@ -22,9 +22,11 @@ Inputs
       index arm).
     * :meth:`~ServoCoreModel.set_estop`: raw ``estop_n`` level from a cycle on (1 after reset).
     * :meth:`~ServoCoreModel.write` / :meth:`~ServoCoreModel.read`: one Wishbone B4 classic
-      request (``cyc & stb``) in a cycle; a write takes effect on the edge that ends it, a read
-      returns the value the register held in that cycle (the bank acks it, with that data, in
-      the next cycle). A master must wait for the ack, so two requests are >= 2 cycles apart.
+      request (``cyc & stb``) in a cycle *n*; a write is in its register from cycle
+      *n* + ``WRITE_EFFECT_CYCLES``, a read returns the value the register held in cycle *n*
+      (the bank acks it, with that data, after one wait state). A master must wait for the
+      ack, so two requests are >= ``BUS_ACCESS_CYCLES`` cycles apart (both from
+      :mod:`deltaservo.hdl.regmap`).
       Addresses come from :attr:`ServoCoreModel.regmap` (:mod:`deltaservo.hdl.regmap`).
 
 Outputs (lists of records in cycle order, filled as the model advances)
@@ -62,8 +64,9 @@ from deltaservo.hdl.dac import ADDR_ALL, RANGE_BIPOLAR_10V, REG_POWER, REG_RANGE
 from deltaservo.hdl.formats import COMMAND_BITS, COMMAND_FRAC_BITS
 from deltaservo.hdl.pwm import MUL_CYCLES_PER_CHANNEL
 from deltaservo.hdl.quadrature import SETTLE_CYCLES
-from deltaservo.hdl.regmap import (DEFAULT_CLK_HZ, DEFAULT_PWM_FREQUENCY_HZ, DEFAULT_SAMPLE_RATE_HZ,
-                                   UNMAPPED_READ_VALUE, Access, build_register_map)
+from deltaservo.hdl.regmap import (BUS_ACCESS_CYCLES, DEFAULT_CLK_HZ, DEFAULT_PWM_FREQUENCY_HZ,
+                                   DEFAULT_SAMPLE_RATE_HZ, UNMAPPED_READ_VALUE, WRITE_EFFECT_CYCLES,
+                                   Access, build_register_map)
 from deltaservo.hdl.top import DAC_CHANNELS
 
 __all__ = ["ServoCoreModel", "ModelInputError", "DacUpdate", "DacFrame", "PwmLoad",
@@ -493,7 +496,8 @@ class ServoCoreModel:
 
         self.now = 0
         self.t = 0
-        self._last_req = -2
+        self._last_req = -BUS_ACCESS_CYCLES
+        self._bus_stage = None  # (effect cycle, addr or None for an unmapped read, value, sel)
         # RW registers the cores read (mirrors of self._rw)
         self._enable = reset("CONTROL") & self._m_enable
         self._period = reset("SAMPLE_PERIOD_CYCLES")
@@ -600,7 +604,7 @@ class ServoCoreModel:
         self._nxt = None
 
     def _bus_request(self, cycle):
-        earliest = self._last_req + 2
+        earliest = self._last_req + BUS_ACCESS_CYCLES
         if earliest < self.now:
             earliest = self.now
         if cycle.__class__ is not int or cycle < earliest:  # Wishbone: wait for the ack
@@ -608,27 +612,38 @@ class ServoCoreModel:
         self._last_req = cycle
 
     def read(self, cycle: int, addr: int) -> int:
-        """Read request in ``cycle``: the 32-bit word acked in ``cycle + 1``."""
+        """Read request in ``cycle``: the 32-bit word as it is in ``cycle`` (acked in ``cycle + 2``;
+        an unmapped address raises BUS_ERROR.unmapped_read from ``cycle + 2``)."""
         self._bus_request(cycle)
         if self.t < cycle:
             self._advance(cycle)
         reader = self._readers.get(addr & self._addr_mask)
         if reader is None:
             value = UNMAPPED_READ_VALUE
+            self._bus_stage = (cycle + WRITE_EFFECT_CYCLES, None, 0, 0)
         else:
             value = reader()
-        self._advance(cycle + 1)
-        if reader is None:
-            self._bus_error |= self._e_unmapped_read
         self.now = cycle + 1
         return value
 
     def write(self, cycle: int, addr: int, value: int, sel: int = 0xF) -> None:
-        """Write request in ``cycle`` (``sel``: byte enables); effective from ``cycle + 1``."""
+        """Write request in ``cycle`` (``sel``: byte enables); effective from ``cycle + 2``.
+
+        Inputs of ``cycle + 1`` (the wait state) may still be given after the call."""
         self._bus_request(cycle)
         self._advance(cycle + 1)
         self.now = cycle + 1
+        self._bus_stage = (cycle + WRITE_EFFECT_CYCLES, addr, value, sel)
+
+    def _apply_bus_stage(self):
+        """Bring the model to the effect cycle of the access in the bank's pipeline and apply it."""
+        at, addr, value, sel = self._bus_stage
+        self._bus_stage = None
+        self._run_to(at)
         self._nxt = None
+        if addr is None:
+            self._bus_error |= self._e_unmapped_read
+            return
         t = self.t
         placed = self._by_addr.get(addr & self._addr_mask)
         wmask = _SEL_MASK[sel & 0xF]
@@ -695,7 +710,11 @@ class ServoCoreModel:
         return self._irq
 
     def next_strobe_cycle(self) -> int | None:
-        """The next strobe cycle (>= :attr:`now`) if no register changes; None when stopped."""
+        """The next strobe cycle (>= :attr:`now`) if no register changes; None when stopped.
+        An access still in the bank's pipeline is applied first (:attr:`now` moves to its effect
+        cycle)."""
+        if self._bus_stage is not None:
+            self.now = max(self.now, self._bus_stage[0])
         self._advance(self.now)
         if not self._enable:
             return None
@@ -774,6 +793,11 @@ class ServoCoreModel:
     # -------------------------------------------------------------------------------- scheduler
 
     def _advance(self, target):
+        if self._bus_stage is not None and self._bus_stage[0] <= target:
+            self._apply_bus_stage()
+        self._run_to(target)
+
+    def _run_to(self, target):
         while self.t < target:
             h = self._nxt
             if h is None:

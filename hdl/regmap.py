@@ -38,6 +38,8 @@ __all__ = [
     "build_register_map",
     "OUTPUT_KINDS",
     "MAX_AXES",
+    "BUS_ACCESS_CYCLES",
+    "WRITE_EFFECT_CYCLES",
     "MAGIC",
     "VERSION_MAJOR",
     "VERSION_MINOR",
@@ -61,6 +63,12 @@ VERSION_MAJOR = 1
 VERSION_MINOR = 0
 #: what a read of an unmapped word address returns
 UNMAPPED_READ_VALUE = 0xDEADBEEF
+#: Bus timing of the register bank (one wait state): a request in clock n is acked in clock
+#: n + BUS_ACCESS_CYCLES - 1 and the next request may start in n + BUS_ACCESS_CYCLES.
+BUS_ACCESS_CYCLES = 3
+#: A write requested in clock n is in its register (and a TRIGGER pulse is high) in clock
+#: n + WRITE_EFFECT_CYCLES; a read returns the register as it is in clock n.
+WRITE_EFFECT_CYCLES = 2
 DEFAULT_CLK_HZ = 50_000_000
 #: reset strobe rate (the paper's 1 kHz sampling)
 DEFAULT_SAMPLE_RATE_HZ = 1_000

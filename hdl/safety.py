@@ -118,10 +118,25 @@ class SafetyMonitor(wiring.Component):
             m.d.sync += fed.eq(1)
 
         if self.lookahead:
-            # reset 0 is exact: missed resets to 0 and 0 >= N only for N = 0 (watchdog off)
+            # reset 0 is exact: missed resets to 0 and 0 >= N only for N = 0 (watchdog off).
+            # missed_next is 0, missed or missed + 1: compare the next N against missed and
+            # against a register copy of missed + 1 side by side and select after, so that
+            # neither the incrementer nor the selection sits in front of a compare's carry chain.
             wd_cause = Signal()
+            missed_plus_one = Signal(17, init=1)  # missed + 1, kept by the same three cases
             n_next = self.watchdog_strobes_next
-            m.d.sync += wd_cause.eq((n_next != 0) & (missed_next >= n_next))
+            ge_kept = missed >= n_next
+            ge_counted = missed_plus_one >= n_next
+            ge_next = Signal()
+            with m.If(~wd_on | self.applied):
+                m.d.comb += ge_next.eq(0)
+                m.d.sync += missed_plus_one.eq(1)
+            with m.Elif(self.strobe & ~fed & (missed != _U16_MAX)):
+                m.d.comb += ge_next.eq(ge_counted)
+                m.d.sync += missed_plus_one.eq(missed_plus_one + 1)
+            with m.Else():
+                m.d.comb += ge_next.eq(ge_kept)
+            m.d.sync += wd_cause.eq((n_next != 0) & ge_next)
         else:
             wd_cause = wd_on & (missed >= self.watchdog_strobes)
         estop_cause = ~estop_n_sync

@@ -38,7 +38,7 @@ from deltaservo.firmware_model.interrupt import AxisController, ServoFirmware
 from deltaservo.firmware_model.reference import StoredReference, StreamedReference
 from deltaservo.firmware_model.timebase import TimeBase, first_strobe_from_irq, pin_levels
 from deltaservo.hdl.formats import COMMAND_FULL_SCALE_V, command_to_volts
-from deltaservo.hdl.regmap import build_register_map
+from deltaservo.hdl.regmap import BUS_ACCESS_CYCLES, WRITE_EFFECT_CYCLES, build_register_map
 from deltaservo.sim import controllers
 from deltaservo.sim.experiments import Experiment, Run, reference_track
 from deltaservo.sim.loop import run_float
@@ -195,13 +195,13 @@ class HdlModelPort:
         return strobe + 1
 
     def faults(self):
-        """Diagnostic reads after the run (2 cycles apart, after everything else)."""
+        """Diagnostic reads after the run (one bus slot apart, after everything else)."""
         m, rm = self.model, self.regmap
-        t = max(m.now, getattr(m, "_last_req", -2) + 2)
+        t = max(m.now, getattr(m, "_last_req", -BUS_ACCESS_CYCLES) + BUS_ACCESS_CYCLES)
         out = {}
         for name in ("STATUS", "FAULT_SEQ", "LATE_COMMIT_COUNT", "IRQ_OVERRUN_COUNT", "BUS_ERROR"):
             out[name] = m.read(t, rm.address(name))
-            t += 2
+            t += BUS_ACCESS_CYCLES
         st = rm.definition("STATUS")
         for f in ("fault_watchdog", "fault_estop", "safe"):
             fld = st.field(f)
@@ -209,7 +209,7 @@ class HdlModelPort:
         out["ENC_ERRORS"] = []
         for i in range(rm.n_axes):
             out["ENC_ERRORS"].append(m.read(t, rm.address("ENC_ERRORS", i)))
-            t += 2
+            t += BUS_ACCESS_CYCLES
         return out
 
 
@@ -263,7 +263,7 @@ def run_model_with(exp: Experiment, controller: str, params: RobotParams, *, fpg
     # Configuration, then t0 from the irq pin (rule 2).
     from deltaservo.firmware_model.bus import drive
     enable_cycle = drive(fw.configure(start_cycle=0), access)
-    t0 = first_strobe_from_irq(fpga.first_irq_high_cycle(enable_cycle + 1))
+    t0 = first_strobe_from_irq(fpga.first_irq_high_cycle(enable_cycle + WRITE_EFFECT_CYCLES))
     tb = tb.with_t0(t0)
     fw.timebase = tb
 

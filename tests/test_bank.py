@@ -5,7 +5,8 @@ import random
 import pytest
 from amaranth.sim import Simulator
 
-from deltaservo.hdl.bank import RegisterBank, port_name, wishbone_signature
+from deltaservo.hdl.bank import (BUS_ACCESS_CYCLES, WRITE_EFFECT_CYCLES, RegisterBank, port_name,
+                                  wishbone_signature)
 from deltaservo.hdl.regmap import UNMAPPED_READ_VALUE, Access, build_register_map
 
 
@@ -109,23 +110,61 @@ def test_every_register_reads_its_map_reset_value_after_reset(regmap):
     _run(bank, tb)
 
 
-def test_ack_comes_one_clock_after_the_request_from_a_register(regmap):
+def test_ack_comes_after_one_wait_state_with_the_word_as_it_was_in_the_request_clock(regmap):
     bank = RegisterBank(regmap)
 
     async def tb(ctx):
         bus = bank.bus
-        ctx.set(bus.adr, regmap.address("ID")), ctx.set(bus.cyc, 1), ctx.set(bus.stb, 1)
+        ctx.set(bank.seq, 111)
+        ctx.set(bus.adr, regmap.address("SEQ")), ctx.set(bus.cyc, 1), ctx.set(bus.stb, 1)
         assert ctx.get(bus.ack) == 0  # no combinational ack
         await ctx.tick()
-        assert ctx.get(bus.ack) == 1 and ctx.get(bus.dat_r) == regmap.definition("ID").reset
+        ctx.set(bank.seq, 222)  # changes during the wait state: not what is read
+        assert ctx.get(bus.ack) == 0
+        await ctx.tick()
+        assert ctx.get(bus.ack) == 1 and ctx.get(bus.dat_r) == 111
         # a new address while ack is high does not change dat_r combinationally
         ctx.set(bus.adr, regmap.address("CLK_HZ"))
-        assert ctx.get(bus.dat_r) == regmap.definition("ID").reset
+        assert ctx.get(bus.dat_r) == 111
         ctx.set(bus.cyc, 0), ctx.set(bus.stb, 0)
         await ctx.tick()
         assert ctx.get(bus.ack) == 0
 
     _run(bank, tb)
+
+
+def test_back_to_back_requests_take_bus_access_cycles_each(regmap):
+    bank = RegisterBank(regmap)
+    acks = []
+
+    async def tb(ctx):
+        bus = bank.bus
+        ctx.set(bus.adr, regmap.address("ID")), ctx.set(bus.cyc, 1), ctx.set(bus.stb, 1)
+        for _ in range(4 * BUS_ACCESS_CYCLES):  # the master keeps stb high: one access per ack
+            await ctx.tick()
+            acks.append(ctx.get(bus.ack))
+
+    _run(bank, tb)
+    # request in clock 0, ack in clock BUS_ACCESS_CYCLES - 1, the next request in the clock after
+    assert acks == [int((k + 1) % BUS_ACCESS_CYCLES == BUS_ACCESS_CYCLES - 1) for k in range(4 * BUS_ACCESS_CYCLES)]
+
+
+def test_write_is_in_its_register_write_effect_cycles_after_the_request(regmap):
+    bank = RegisterBank(regmap)
+    seen = []
+
+    async def tb(ctx):
+        bus = bank.bus
+        ctx.set(bus.adr, regmap.address("APPLY_DELAY_CYCLES")), ctx.set(bus.dat_w, 777)
+        ctx.set(bus.sel, 0xF), ctx.set(bus.we, 1), ctx.set(bus.cyc, 1), ctx.set(bus.stb, 1)
+        for _ in range(4):
+            await ctx.tick()
+            seen.append(ctx.get(bank.apply_delay_cycles))
+            ctx.set(bus.cyc, 0), ctx.set(bus.stb, 0)
+
+    _run(bank, tb)
+    reset = regmap.definition("APPLY_DELAY_CYCLES").reset
+    assert seen == [reset] * (WRITE_EFFECT_CYCLES - 1) + [777] * (5 - WRITE_EFFECT_CYCLES)
 
 
 def test_rw_write_honours_byte_enables_and_reads_back(regmap):
@@ -150,6 +189,10 @@ def test_rw_write_strobe_pulses_once_when_the_new_value_is_stored(regmap):
         ctx.set(bus.adr, adr), ctx.set(bus.dat_w, 0x8001), ctx.set(bus.sel, 0xF)
         ctx.set(bus.we, 1), ctx.set(bus.cyc, 1), ctx.set(bus.stb, 1)
         await ctx.tick()
+        ctx.set(bus.cyc, 0), ctx.set(bus.stb, 0)
+        for _ in range(WRITE_EFFECT_CYCLES - 1):
+            assert ctx.get(bank.command_wstb) == 0
+            await ctx.tick()
         assert ctx.get(bank.command_wstb) == 0b100
         assert ctx.get(bank.command[2]) == 0x8001
         ctx.set(bus.cyc, 0), ctx.set(bus.stb, 0)
@@ -208,7 +251,7 @@ def test_wo_register_pulses_written_bits_for_one_clock_and_reads_zero(regmap):
         assert await wb_read(ctx, bank.bus, regmap.address("TRIGGER")) == 0
 
     _run(bank, tb)
-    assert seen == [value, 0, 0, 0]
+    assert seen == [0] * (WRITE_EFFECT_CYCLES - 1) + [value] + [0] * (4 - WRITE_EFFECT_CYCLES)
 
 
 def test_w1c_set_input_raises_bits_that_only_a_write_of_one_clears(regmap):

@@ -84,15 +84,16 @@ def test_bus_refuses_bad_names_and_values_with_one_line(call, message):
         call(bus)
 
 
-def test_back_to_back_accesses_stall_to_the_two_cycle_wishbone_slot():
+def test_back_to_back_accesses_stall_to_the_three_cycle_wishbone_slot():
     bus = Bus(RM, TimeBase(), CycleCounter(C28X_150MHZ), 1000)
     a, b = bus.read("SEQ"), bus.read("STATUS")
-    # read at DSP 0 -> FPGA 1000; its data is back at the end of 1001 = DSP 3·2 - 2 = 4 ... but the
-    # access itself costs 5, so the second read starts at DSP 5 -> ceil(5/3) = 2 -> FPGA 1002.
-    assert (a.fpga_cycle, b.fpga_cycle) == (1000, 1002)
-    assert (a.dsp_cycle, b.dsp_cycle) == (0, 5)
+    # read at DSP 0 -> FPGA 1000; its data is back at the end of its ack cycle 1002, i.e. at the
+    # start of 1003 = DSP 3·3 - 2 = 7 (the access itself costs 5), so the second read starts at
+    # DSP 7 -> ceil(7/3) = 3 -> FPGA 1003, the first free slot.
+    assert (a.fpga_cycle, b.fpga_cycle) == (1000, 1003)
+    assert (a.dsp_cycle, b.dsp_cycle) == (0, 7)
     w1, w2 = bus.write("COMMAND", 0, axis=0), bus.write("COMMAND", 0, axis=1)
-    assert w2.fpga_cycle - w1.fpga_cycle == 2 and w2.stall_dsp_cycles > 0
+    assert w2.fpga_cycle - w1.fpga_cycle == 3 and w2.stall_dsp_cycles > 0
 
 
 # -- the interrupt --------------------------------------------------------------------------------
@@ -111,17 +112,18 @@ def test_interrupt_issues_the_snapshot_reads_then_commands_then_one_commit():
 
 def test_interrupt_cycles_follow_the_target_costs_by_hand():
     # C28x: isr_entry 14, xbus_read 5, xbus_write 4, load 1, branch 4, isr_exit 8; 3 DSP/FPGA.
-    # 8 reads from DSP 14: each waits for its data (2 FPGA cycles = 6 DSP cycles): 14 + 5 + 7·6 = 61
-    # stored reference: 3 axes x 3 words = 9 loads -> 70; 3 steps x 400 -> 1270;
-    # writes: the first at 1270 (FPGA +424), then each in the next 2-cycle slot: DSP 3·m - 2 for
-    # slots m = 426, 428, 430 -> last write at 1288 + 4 = 1292; isr_exit -> 1300.
+    # FPGA cycle m after the irq is DSP cycle 3·m - 2. 8 reads from DSP 14 (FPGA +5): each waits
+    # for its data, back at the start of FPGA m + 3 (3 FPGA cycles = 9 DSP cycles): the first at
+    # 3·8 - 2 = 22, the last at 22 + 7·9 = 85; stored reference: 3 axes x 3 words = 9 loads -> 94;
+    # 3 steps x 400 -> 1294; writes: the first at 1294 (FPGA +432), then each in the next 3-cycle
+    # slot m = 435, 438, 441 (DSP 3·m - 2) -> last write at 1321 + 4 = 1325; isr_exit -> 1333.
     fw = make_firmware()
     model, (r,), _ = run_strobes(fw, 1)
-    assert r.dsp_cycles == 1300
+    assert r.dsp_cycles == 1333
     irq = fw.timebase.irq_cycle(0)
-    assert [t.fpga_cycle - irq for t in r.transactions] == [5, 7, 9, 11, 13, 15, 17, 19,
-                                                            424, 426, 428, 430]
-    assert r.cpu_load == pytest.approx(1300 / 150_000)
+    assert [t.fpga_cycle - irq for t in r.transactions] == [5, 8, 11, 14, 17, 20, 23, 26,
+                                                            432, 435, 438, 441]
+    assert r.cpu_load == pytest.approx(1333 / 150_000)
 
 
 def test_commit_feeds_the_watchdog_in_the_fpga_model():

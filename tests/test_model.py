@@ -12,7 +12,7 @@ import pytest
 from amaranth.sim import Simulator
 
 from deltaservo.hdl.model import ServoCoreModel
-from deltaservo.hdl.regmap import Access
+from deltaservo.hdl.regmap import BUS_ACCESS_CYCLES, WRITE_EFFECT_CYCLES, Access
 from deltaservo.hdl.top import ServoCore
 
 CLK_PERIOD_S = 20e-9
@@ -39,7 +39,7 @@ class Stimulus:
 
     def _bus_at(self, cycle):
         cycle = max(cycle, self._bus_free)
-        self._bus_free = cycle + 2  # Wishbone classic: wait for the ack before the next request
+        self._bus_free = cycle + BUS_ACCESS_CYCLES  # Wishbone classic: wait for the ack first
         return cycle
 
     def read(self, cycle, name=None, axis=None, *, addr=None):
@@ -76,7 +76,8 @@ def run_sim(core, stim, end):
         actions.setdefault(act[0], []).append(act)
     for act in stim.bus:
         actions.setdefault(act[0], []).append(act)
-        actions.setdefault(act[0] + 1, []).append((act[0] + 1, "ack", act[1], act[2]))
+        ack = act[0] + BUS_ACCESS_CYCLES - 1
+        actions.setdefault(ack, []).append((ack, "ack", act[1], act[2]))
     n = core.n_axes
     watched = ["drive_enable", "irq"]
     if core.regmap.has_dac:
@@ -119,7 +120,7 @@ def run_sim(core, stim, end):
                 if kind == "ack":
                     assert ctx.get(bus.ack) == 1
                     if act[2] == "r":
-                        reads.append((cycle - 1, act[3], ctx.get(bus.dat_r)))
+                        reads.append((cycle - (BUS_ACCESS_CYCLES - 1), act[3], ctx.get(bus.dat_r)))
                     ctx.set(bus.cyc, 0), ctx.set(bus.stb, 0), ctx.set(bus.we, 0)
                 elif kind in ("r", "w"):
                     _, _, adr, value, sel = act
@@ -158,7 +159,9 @@ def run_model(model, stim, end):
         elif kind == "estop":
             model.set_estop(cycle, act[3])
         elif kind == "r":
-            reads.append((cycle, act[2], model.read(cycle, act[2])))
+            value = model.read(cycle, act[2])
+            if cycle + BUS_ACCESS_CYCLES - 1 < end:  # the simulation records a read at its ack
+                reads.append((cycle, act[2], value))
         else:
             model.write(cycle, act[2], act[3], act[4])
     model.advance(end)
@@ -386,8 +389,8 @@ def test_other_builds_two_dacs_or_pwm_only_match_under_random_stimulus(n_axes, o
 def test_index_rise_in_the_arm_pulse_clock_is_not_latched_but_one_clock_later_is():
     """Default filter 3: a raw index rise in cycle r reaches the latch logic in cycle r + 5
     (2 synchroniser + 3 filter clocks, then the decode register). The TRIGGER write in cycle w
-    pulses index_arm in w + 1. Rises at w - 5, w - 4, w - 3 on axes 0, 1, 2: before the arm
-    (not armed yet), in the arm clock (arm wins, not latched), after it (latched)."""
+    pulses index_arm in p = w + WRITE_EFFECT_CYCLES. Rises at p - 6, p - 5, p - 4 on axes 0, 1, 2:
+    before the arm (not armed yet), in the arm clock (arm wins, not latched), after it (latched)."""
     core, model = ServoCore(n_axes=3), ServoCoreModel(n_axes=3)
     st = Stimulus(core.regmap)
     c = st.write(1, "SAMPLE_PERIOD_CYCLES", 150)
@@ -395,7 +398,7 @@ def test_index_rise_in_the_arm_pulse_clock_is_not_latched_but_one_clock_later_is
     c = st.write(c, "CONTROL", 1)
     w = 400
     for axis in range(3):
-        st.encoder(w - 5 + axis, axis, 0, 0, 1)
+        st.encoder(w + WRITE_EFFECT_CYCLES - 6 + axis, axis, 0, 0, 1)
     st.pulse(w, index_arm=0b111)
     c = w + 200
     for axis in range(3):
@@ -443,8 +446,8 @@ def test_array_input_and_single_events_give_identical_snapshots():
     rm = models[0].regmap
     for m in models:
         m.write(1, rm.address("SAMPLE_PERIOD_CYCLES"), 97)
-        m.write(3, rm.address("WATCHDOG_STROBES"), 0)
-        m.write(5, rm.address("CONTROL"), 1)
+        m.write(1 + BUS_ACCESS_CYCLES, rm.address("WATCHDOG_STROBES"), 0)
+        m.write(1 + 2 * BUS_ACCESS_CYCLES, rm.address("CONTROL"), 1)
     snaps = [[], []]
     end = max(ev[-1][0] for ev in streams) + 50
     filters = {c: (c // 1000 % 3, rng.randint(0, 8)) for c in range(1000, end, 1000)}
@@ -457,7 +460,7 @@ def test_array_input_and_single_events_give_identical_snapshots():
                         m.set_encoder(axis, *e)
                 elif part:
                     m.add_encoder_arrays(axis, *zip(*part))
-            snaps[k].append([m.read(start + 30 + 2 * i, p.address) for i, p in enumerate(rm.registers)])
+            snaps[k].append([m.read(start + 30 + BUS_ACCESS_CYCLES * i, p.address) for i, p in enumerate(rm.registers)])
             if start in filters:
                 axis, value = filters[start]
                 m.write(start + 190, rm.address("FILTER_CYCLES", axis), value)
@@ -466,7 +469,8 @@ def test_array_input_and_single_events_give_identical_snapshots():
 
 
 @pytest.mark.parametrize("call, message", [
-    (lambda m: m.write(10, 0, 0) or m.read(11, 0), "bus request cycle must be an integer >= 12, not 11"),
+    (lambda m: m.write(10, 0, 0) or m.read(11, 0),
+     f"bus request cycle must be an integer >= {10 + BUS_ACCESS_CYCLES}, not 11"),
     (lambda m: m.advance(50) or m.set_encoder(0, 49, 1, 0), "encoder event cycle must be an integer >= 50, not 49"),
     (lambda m: m.add_encoder_arrays(1, [5, 5], [1, 0], [0, 0]), "encoder event cycles must increase from 6 on, not 5"),
     (lambda m: m.set_encoder(3, 10, 1, 0), "axis must be in 0..2, not 3"),

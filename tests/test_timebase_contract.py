@@ -9,6 +9,7 @@ from deltaservo.firmware_model.timebase import (QUADRATURE_STATES, EncoderTooFas
                                                 TimeBaseError, decoder_latency_cycles, edge_schedule,
                                                 first_strobe_from_irq, pin_levels)
 from deltaservo.hdl.model import ServoCoreModel
+from deltaservo.hdl.regmap import BUS_ACCESS_CYCLES
 
 
 def test_edge_schedule_walks_one_quadrature_step_per_event_up_and_down():
@@ -82,9 +83,9 @@ def test_dsp_time_maps_to_the_next_fpga_cycle_and_back():
 
 def test_commit_is_late_at_or_after_the_apply_point():
     tb = TimeBase()
-    # pulse one cycle after the write: write at strobe + d - 2 pulses at phase d - 1 (in time)
-    assert not tb.commit_is_late(1000 + 2498, 1000, 2500)
-    assert tb.commit_is_late(1000 + 2499, 1000, 2500)
+    # the pulse is 2 cycles after the write: write at strobe + d - 3 pulses at phase d - 1 (in time)
+    assert not tb.commit_is_late(1000 + 2497, 1000, 2500)
+    assert tb.commit_is_late(1000 + 2498, 1000, 2500)
     assert not tb.commit_is_late(1000 + 40_000, 1000, 0)  # immediate mode
     assert tb.commit_is_late(1000 + 49_999, 1000, 0)  # pulse in the next period
 
@@ -93,7 +94,7 @@ def _configure(model, tb, t):
     rm = model.regmap
     for name, value in (("SAMPLE_PERIOD_CYCLES", tb.sample_period_cycles), ("CONTROL", 1)):
         model.write(t, rm.address(name), value)
-        t += 2
+        t += BUS_ACCESS_CYCLES
     model.advance(t)
     return model.next_strobe_cycle()
 

@@ -2,10 +2,11 @@
 
 One :class:`WishboneMaster` is built per simulation and reused for every access. An access issued
 in cycle ``c`` drives ``cyc``/``stb`` (and ``we``, ``adr``, ``dat_w``, ``sel``) during cycle
-``c``; the core's registered bank answers with ``ack`` and ``dat_r`` in cycle ``c + 1``, when the
-master takes the data and releases the bus. So an access occupies cycles ``c`` and ``c + 1`` and
-the next one can be issued in cycle ``c + 2`` at the earliest (``BUS_CYCLES_PER_ACCESS``); an
-access asked for earlier waits for the bus, and the record says so. Python wakes twice per access.
+``c``; the core's bank answers, after one wait state, with ``ack`` and ``dat_r`` in cycle
+``c + 2``, when the master takes the data and releases the bus. So an access occupies
+:data:`~deltaservo.hdl.regmap.BUS_ACCESS_CYCLES` = 3 cycles and the next one can be issued in
+cycle ``c + 3`` at the earliest; an access asked for earlier waits for the bus, and the record
+says so. Python wakes twice per access.
 
 Register names resolve through the build's :class:`~deltaservo.hdl.regmap.RegisterMap` (no
 address is written here); signed registers read back as signed integers.
@@ -15,16 +16,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from deltaservo.hdl.regmap import RegisterMap
+from deltaservo.hdl.regmap import BUS_ACCESS_CYCLES, RegisterMap
 
-__all__ = ["WishboneMaster", "BusRecord", "BusProtocolError", "BUS_CYCLES_PER_ACCESS"]
-
-#: cycles one access occupies the bus (request, then acknowledge)
-BUS_CYCLES_PER_ACCESS = 2
+__all__ = ["WishboneMaster", "BusRecord", "BusProtocolError"]
 
 
 class BusProtocolError(RuntimeError):
-    """The slave did not acknowledge in the cycle after the request."""
+    """The slave did not acknowledge in the cycle the bus timing promises."""
 
 
 @dataclass(frozen=True)
@@ -78,15 +76,16 @@ class WishboneMaster:
             self._sel.value = sel
         self._cyc.value = 1
         self._stb.value = 1
-        await tb.wait_cycle(issue + 1)
+        ack_cycle = issue + BUS_ACCESS_CYCLES - 1
+        await tb.wait_cycle(ack_cycle)
         if not int(self._ack.value):
-            raise BusProtocolError(f"no ack in cycle {issue + 1} for the access to 0x{address:X} in cycle {issue}")
+            raise BusProtocolError(f"no ack in cycle {ack_cycle} for the access to 0x{address:X} in cycle {issue}")
         word = value & 0xFFFFFFFF if write else int(self._dat_r.value)
         self._cyc.value = 0
         self._stb.value = 0
         if sel != 0xF:
             self._sel.value = 0xF
-        self._free_cycle = issue + BUS_CYCLES_PER_ACCESS
+        self._free_cycle = issue + BUS_ACCESS_CYCLES
         self.count += 1
         if self.keep_records:
             placed = self._by_address.get(address)

@@ -169,6 +169,7 @@ async def closed_loop(dut, job: dict, hooks=None, testbench_cls=None) -> dict:
 
     from deltaservo.firmware_model.timebase import first_strobe_from_irq
     from deltaservo.hdl.formats import command_to_volts
+    from deltaservo.hdl.regmap import BUS_ACCESS_CYCLES
     from deltaservo.sim.cosim.bus import WishboneMaster
     from deltaservo.sim.cosim.plant_adapter import PlantAdapter
     from deltaservo.sim.cosim.tb import Testbench
@@ -185,9 +186,10 @@ async def closed_loop(dut, job: dict, hooks=None, testbench_cls=None) -> dict:
     drv = _Driver(tb, bus)
 
     enable_cycle = await drv.run(fw.configure(start_cycle=0))
-    await tb.wait_cycle(enable_cycle + 1)  # the master has been here already: no wake
+    acked = enable_cycle + BUS_ACCESS_CYCLES - 1
+    await tb.wait_cycle(acked)  # the master has been here already: no wake
     if tb.irq():
-        raise RuntimeError(f"irq already high in cycle {enable_cycle + 1}, right after the enable write")
+        raise RuntimeError(f"irq already high in cycle {acked}, the ack of the enable write")
     await RisingEdge(dut.irq)
     t0 = first_strobe_from_irq(tb.cycle() + 1)  # woken at the edge that starts the irq-high cycle
     tbase = tbase.with_t0(t0)
