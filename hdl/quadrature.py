@@ -98,9 +98,12 @@ class QuadratureDecoder(wiring.Component):
     sampling uncertainty: keep edges at least ``n + 1`` clocks apart, ``f_clk / (n + 1)``
     edges/s (25 M edges/s at 50 MHz with the filter off or 1).
 
-    Resources (default widths, yosys ``synth_ice40``): 206 LUT4, 140 carry, 208 flip-flops.
-    nextpnr UP5K estimate 46-48 MHz (limits: the filter comparator, the 32-bit carry chains);
-    a new ``filter_cycles`` is best driven from a register.
+    Resources (default widths, yosys 0.70 ``synth_ice40`` of this core alone): 208 LUT4, 134 carry,
+    212 flip-flops. Deepest register-to-register paths: the filter comparison (an 8-bit carry chain
+    fed by ``filter_cycles`` and a flip-flop, then 2-3 LUT levels) and the 32-bit position and
+    edge-timer incrementers (a carry chain fed by flip-flops, one LUT after it). ``filter_cycles``
+    is best driven from a flip-flop with reset value 0 in the bits that feed the chain (an iCE40
+    flip-flop that resets to 1 is stored inverted, with a LUT behind it).
     """
 
     def __init__(self, position_width=POSITION_BITS, *, timer_width=32, error_count_width=16):
@@ -153,30 +156,44 @@ class QuadratureDecoder(wiring.Component):
         m.submodules.sync_pins = FFSynchronizer(Cat(self.a, self.b, self.index), pins, stages=2)
 
         # Until the synchronisers hold real pin levels, load them into the filter without counting.
+        # `settling` (settle != SETTLE_CYCLES) is a flip-flop of its own, one LUT input less everywhere.
         settle = Signal(range(SETTLE_CYCLES + 1))
-        settling = Signal()
-        m.d.comb += settling.eq(settle != SETTLE_CYCLES)
+        settling = Signal(init=1)
         with m.If(settling):
-            m.d.sync += settle.eq(settle + 1)
+            m.d.sync += [settle.eq(settle + 1), settling.eq(settle != SETTLE_CYCLES - 1)]
 
-        level = Signal(3)       # accepted (filtered) levels of A, B, index
+        # The filter state ignores the domain reset (one LUT input less on its paths): reset
+        # restarts `settling`, which reloads it before any output depends on it again.
+        level = Signal(3, reset_less=True)  # accepted (filtered) levels of A, B, index
         accept = Signal(3)      # the accepted level flips at this clock edge
         glitch = Signal(3)      # a pending change reverted before acceptance
         for k in range(3):
-            count = Signal(FILTER_WIDTH, name=f"filter_count_{k}")
+            # The filter counts clocks of a pending change (0 .. 254, as `count` below), held as
+            # `count_inv = 254 - count` (= ~(count + 1) in 8 bits), so that the comparison
+            # `count + 1 >= filter_cycles` is the absent carry out of `filter_cycles + count_inv`: a
+            # carry chain straight from flip-flops, no adder or LUT in front of it (iCE40 UP5K Fmax).
+            # `pending` mirrors count != 0.
+            count_inv = Signal(FILTER_WIDTH, init=(1 << FILTER_WIDTH) - 2, reset_less=True,
+                               name=f"filter_count_inv_{k}")
+            pending = Signal(reset_less=True, name=f"filter_pending_{k}")
+            ripe = Signal(name=f"filter_ripe_{k}")
+            ripe_sum = Signal(FILTER_WIDTH + 1)
+            m.d.comb += ripe_sum.eq(self.filter_cycles + count_inv)
+            m.d.comb += ripe.eq(~ripe_sum[-1])
             differs = pins[k] != level[k]
             m.d.comb += [
-                accept[k].eq(~settling & differs & (count + 1 >= self.filter_cycles)),
-                glitch[k].eq(~settling & ~differs & (count != 0)),
+                accept[k].eq(~settling & differs & ripe),
+                glitch[k].eq(~settling & ~differs & pending),
             ]
-            with m.If(settling | accept[k] | ~differs):
-                m.d.sync += count.eq(0)
+            # settling | accept | ~differs, simplified: a ripe count is cleared whether or not it
+            # differs.
+            with m.If(settling | ~differs | ripe):
+                m.d.sync += [count_inv.eq((1 << FILTER_WIDTH) - 2), pending.eq(0)]
             with m.Else():
-                m.d.sync += count.eq(count + 1)
-            with m.If(settling):
+                m.d.sync += [count_inv.eq(count_inv - 1), pending.eq(1)]
+            # Loading the pin is a no-op when it equals the level, and is the flip when accepted.
+            with m.If(settling | ripe):
                 m.d.sync += level[k].eq(pins[k])
-            with m.Elif(accept[k]):
-                m.d.sync += level[k].eq(~level[k])
 
         # Decode the filter's flips and register the results: the filter comparator and the wide
         # carry chains below then sit in separate clock cycles, and the position adder takes its
@@ -204,11 +221,14 @@ class QuadratureDecoder(wiring.Component):
         # resets to 0 like the step does (one flip-flop reset input, no per-bit multiplexer); the
         # first edge only marks the timer as started, so the period never holds time since reset.
         timer_started = Signal()
-        # `age_full` is registered one clock ahead (age == all ones - 1 and counting), so that no
-        # wide AND sits in front of the carry chain.
+        # `age_full` (age at all ones) is registered one clock ahead (age == all ones - 1 and
+        # counting), and enters the incrementer straight from its flip-flop (init 0, so not an
+        # inverted iCE40 flip-flop with a LUT behind it) as the all-ones addend:
+        # age + 1 + (-age_full) = the saturating age + 1, with no LUT in front of the carry chain.
         age_full = Signal()
         age_plus_one = Signal(self._timer_width)
-        m.d.comb += age_plus_one.eq(self.edge_age_cycles + ~age_full)
+        m.d.comb += age_plus_one.eq(
+            (Cat(C(1, 1), self.edge_age_cycles) + Cat(C(1, 1), age_full.replicate(self._timer_width)))[1:])
         with m.If(step):
             m.d.sync += [timer_started.eq(1), self.edge_age_cycles.eq(0), age_full.eq(0)]
             with m.If(timer_started):
