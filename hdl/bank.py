@@ -32,6 +32,7 @@ from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
 from deltaservo.hdl.formats import BUS_DATA_BITS
+from deltaservo.hdl.kept import kept
 from deltaservo.hdl.regmap import (BUS_ACCESS_CYCLES, UNMAPPED_READ_VALUE, WRITE_EFFECT_CYCLES, Access,
                                     RegisterMap)
 
@@ -141,13 +142,14 @@ class RegisterBank(wiring.Component):
         dat_r = Signal(BUS_DATA_BITS)
         m.d.comb += [bus.ack.eq(ack), bus.dat_r.eq(dat_r)]
 
-        req = Signal()
-        m.d.comb += req.eq(bus.cyc & bus.stb & ~busy & ~ack)
+        req = kept(m, "req", bus.cyc & bus.stb & ~busy & ~ack)
         m.d.sync += [busy.eq(req), ack.eq(busy)]
 
         # Stage 1 (edge ending clock n): the request, with the address decoded once into one
         # flip-flop per writable register and per error case, so clock n + 1 starts from
         # flip-flops and no bus decode sits in front of a write enable or a lookahead compare.
+        # The decode is two one-hot halves of the address (kept nets) and one AND per register:
+        # 3 LUT levels from the bus, whatever the map.
         p_we = Signal()
         p_sel = Signal(BUS_DATA_BITS // 8)
         p_dat = Signal(BUS_DATA_BITS)
@@ -156,26 +158,37 @@ class RegisterBank(wiring.Component):
         p_wdata = Signal(BUS_DATA_BITS)
         m.d.comb += p_wdata.eq(p_dat & p_mask)
 
+        bb = min(READ_BLOCK_BITS, aw)
+        wr = kept(m, "wr", req & bus.we)
+        rd = kept(m, "rd", req & ~bus.we)
+        hi_of = {}
+        lo_of = {}
+
+        def decoded(address):
+            hi, lo = address >> bb, address & ((1 << bb) - 1)
+            if hi not in hi_of:
+                hi_of[hi] = kept(m, f"adr_hi_{hi}", bus.adr[bb:] == hi)
+            if lo not in lo_of:
+                lo_of[lo] = kept(m, f"adr_lo_{lo}", bus.adr[:bb] == lo)
+            return hi_of[hi] & lo_of[lo]
+
         hit = {}  # address -> stage flip-flop: a write to it is in clock n + 1
+        ro_hits, mapped = [], []
         for placed in rm.registers:
-            if placed.register.access is not Access.RO:
-                hit[placed.address] = Signal(name=f"{placed.label.lower()}_whit")
+            sel_here = decoded(placed.address)
+            mapped.append(sel_here)
+            if placed.register.access is Access.RO:
+                ro_hits.append(sel_here)
+            else:
+                h = hit[placed.address] = Signal(name=f"{placed.label.lower()}_whit")
+                m.d.sync += h.eq(wr & sel_here)
         err = {"unmapped_read": Signal(), "unmapped_write": Signal(), "ro_write": Signal()}
-        decode = {k: Signal(name=f"{k}_decode") for k in err}
-        decode_hit = {a: Signal(name=f"{s.name}_decode") for a, s in hit.items()}
-        with m.If(req):
-            with m.Switch(bus.adr):
-                for placed in rm.registers:
-                    with m.Case(placed.address):
-                        if placed.register.access is Access.RO:
-                            m.d.comb += decode["ro_write"].eq(bus.we)
-                        else:
-                            m.d.comb += decode_hit[placed.address].eq(bus.we)
-                with m.Default():
-                    m.d.comb += [decode["unmapped_write"].eq(bus.we),
-                                 decode["unmapped_read"].eq(~bus.we)]
-        m.d.sync += [err[k].eq(decode[k]) for k in err]
-        m.d.sync += [hit[a].eq(decode_hit[a]) for a in hit]
+        is_mapped = kept(m, "adr_mapped", Cat(*mapped).any())
+        m.d.sync += [
+            err["ro_write"].eq(wr & Cat(*ro_hits).any()),
+            err["unmapped_write"].eq(wr & ~is_mapped),
+            err["unmapped_read"].eq(rd & ~is_mapped),
+        ]
 
         # Stage 2 (edge ending clock n + 1): the write takes effect.
         for placed in rm.registers:
@@ -224,11 +237,9 @@ class RegisterBank(wiring.Component):
         # address bits select the word, registered as 0 unless the request is a read of that block
         # (a synchronous reset, no logic); so the value read is the register as it is in clock n.
         # Clock n + 1: one OR over the blocks into dat_r.
-        bb = min(READ_BLOCK_BITS, aw)
         by_block = {}
         for placed in rm.registers:
             by_block.setdefault(placed.address >> bb, []).append(placed)
-        rd = req & ~bus.we
         words = []
         for blk in range(1 << (aw - bb)):
             regs = by_block.get(blk)
@@ -236,7 +247,9 @@ class RegisterBank(wiring.Component):
                 continue
             word = Signal(BUS_DATA_BITS, name=f"read_block_{blk}")
             words.append(word)
-            with m.If(rd & (bus.adr[bb:] == blk)):
+            if blk not in hi_of:
+                hi_of[blk] = kept(m, f"adr_hi_{blk}", bus.adr[bb:] == blk)
+            with m.If(rd & hi_of[blk]):
                 with m.Switch(bus.adr[:bb]):
                     for placed in regs:
                         reg = placed.register
@@ -252,7 +265,7 @@ class RegisterBank(wiring.Component):
             with m.Else():
                 m.d.sync += word.eq(0)
         unmapped_block = Signal()
-        m.d.sync += unmapped_block.eq(rd & ~Cat(*[bus.adr[bb:] == blk for blk in by_block]).any())
+        m.d.sync += unmapped_block.eq(rd & ~Cat(*[hi_of[blk] for blk in by_block]).any())
         merged = Mux(unmapped_block, UNMAPPED_READ_VALUE, 0)
         for word in words:
             merged = merged | word

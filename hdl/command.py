@@ -4,6 +4,8 @@ from amaranth import Cat, Module, Mux, Signal, signed
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
+from deltaservo.hdl.kept import kept, kept_eq
+
 __all__ = ["CommandPath", "CommandPathParameterError"]
 
 _U16_MAX = (1 << 16) - 1
@@ -138,13 +140,20 @@ class CommandPath(wiring.Component):
             zero_lanes, match_lanes = [], []
             for k in range(4):  # compare both candidates per byte, select by the lane after
                 b = slice(8 * k, 8 * k + 8)
-                zero_lanes.append(Mux(lanes[k], written[b] == 0, stored[b] == 0))
-                match_lanes.append(Mux(lanes[k], plus_one[b] == written[b], plus_one[b] == stored[b]))
+                zero_lanes.append(kept(m, f"zero_lane{k}", Mux(lanes[k], kept_eq(m, f"zero_w{k}", written[b], 0),
+                                                               kept_eq(m, f"zero_s{k}", stored[b], 0))))
+                match_lanes.append(kept(m, f"match_lane{k}", Mux(lanes[k], kept_eq(m, f"match_w{k}", plus_one[b], written[b]),
+                                                                 kept_eq(m, f"match_s{k}", plus_one[b], stored[b]))))
+            # d is stable around a commit, the only user, so the current d is the next one. The
+            # 32-bit >= as two 16-bit halves side by side (two short carry chains, not one long).
+            hi, lo = slice(16, 32), slice(0, 16)
+            hi_gt = kept(m, "reached_hi_gt", plus_one[hi] > stored[hi])
+            hi_eq = kept_eq(m, "reached_hi_eq", plus_one[hi], stored[hi])
+            lo_ge = kept(m, "reached_lo_ge", plus_one[lo] >= stored[lo])
             m.d.sync += [
                 delay_is_zero.eq(Cat(*zero_lanes).all()),
                 match_next.eq(Cat(*match_lanes).all()),
-                # d is stable around a commit, the only user, so the current d is the next one
-                reached_next.eq(self.phase_plus_one_cycles >= self.apply_delay_cycles),
+                reached_next.eq(hi_gt | (hi_eq & lo_ge)),
             ]
             immediate = delay_is_zero
             at_apply_point = ~self.phase_zero & match_next

@@ -1,10 +1,11 @@
 """Center-aligned PWM: one shared triangle counter, compares loaded at the period boundary."""
 
-from amaranth import Cat, Const, Module, Mux, Signal, signed
+from amaranth import Cat, Module, Mux, Signal, signed
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
 from deltaservo.hdl.formats import COMMAND_BITS, COMMAND_FRAC_BITS
+from deltaservo.hdl.kept import kept, kept_eq
 
 __all__ = ["CenterAlignedPwm", "PwmConfigError", "MUL_CYCLES_PER_CHANNEL", "min_top_cycles"]
 
@@ -21,25 +22,6 @@ class PwmConfigError(ValueError):
 def min_top_cycles(n_channels: int) -> int:
     """Smallest ``top_cycles`` for which every period takes the duties sampled in the one before."""
     return MUL_CYCLES_PER_CHANNEL * n_channels + 1
-
-
-def _kept(m, name, value):
-    """``value`` through a wire yosys keeps: ABC may not merge logic across it, so the tree
-    shape written here (its depth) survives area recovery."""
-    wire = Signal(len(value), name=name, attrs={"keep": 1})
-    m.d.comb += wire.eq(value)
-    return wire
-
-
-def _kept_eq(m, name, a, b):
-    """16-bit ``a == b`` as a 2-level tree of kept nets: one LUT per 2 bits (4 for a constant
-    ``b``), one per 4 of those; the caller's gate is the third level."""
-    chunk = 4 if isinstance(b, int) else 2
-    if isinstance(b, int):
-        b = Const(b, len(a))
-    parts = [_kept(m, f"{name}_b{k}", a[k:k + chunk] == b[k:k + chunk]) for k in range(0, len(a), chunk)]
-    groups = [_kept(m, f"{name}_g{k}", Cat(*parts[k:k + 4]).all()) for k in range(0, len(parts), 4)]
-    return groups[0] if len(groups) == 1 else Cat(*groups).all()
 
 
 class CenterAlignedPwm(wiring.Component):
@@ -180,13 +162,13 @@ class CenterAlignedPwm(wiring.Component):
         probe_step0 = Signal(init=1)
         step_down = Signal()
         m.d.sync += [
-            r.eq(_kept(m, "r_base", Mux(boundary, reload_r, r)) + Cat(r_step0, step_down.replicate(15))),
-            probe.eq(_kept(m, "probe_base", Mux(boundary, reload_m1, probe))
+            r.eq(kept(m, "r_base", Mux(boundary, reload_r, r)) + Cat(r_step0, step_down.replicate(15))),
+            probe.eq(kept(m, "probe_base", Mux(boundary, reload_m1, probe))
                      + Cat(probe_step0, step_down.replicate(15))),
             boundary_d.eq(boundary),
         ]
-        r_is_two = _kept_eq(m, "r_is_two", r, 2)
-        r_is_top = _kept_eq(m, "r_is_top", r, top_minus_one)
+        r_is_two = kept_eq(m, "r_is_two", r, 2)
+        r_is_top = kept_eq(m, "r_is_top", r, top_minus_one)
         down_next, turn_next, boundary_next = Signal(), Signal(), Signal()
         m.d.comb += [down_next.eq(down), turn_next.eq(~down & r_is_two),
                      boundary_next.eq(down & r_is_top)]
@@ -245,8 +227,8 @@ class CenterAlignedPwm(wiring.Component):
 
         m.d.sync += self.period_start.eq(boundary_d)
 
-        reload_cmp = _kept(m, "reload_cmp", boundary & ready)
-        stepping = _kept(m, "stepping", ~boundary & ~turn)  # r moves by one (the turn holds 1)
+        reload_cmp = kept(m, "reload_cmp", boundary & ready)
+        stepping = kept(m, "stepping", ~boundary & ~turn)  # r moves by one (the turn holds 1)
 
         # shared by every channel: probe == c on the last clock before h flips (r falling:
         # r - 1 == c, h rises; r rising: r == c, h falls)
@@ -261,7 +243,7 @@ class CenterAlignedPwm(wiring.Component):
             # snapshot (settled long before the multiplier is done) instead of a 16-bit compare
             full = Signal(name=f"full{i}")
             m.d.sync += full.eq(snap_duty[i] == -(1 << (w - 1)))
-            meets_i = _kept_eq(m, f"meets{i}", probe, cmp[i])
+            meets_i = kept_eq(m, f"meets{i}", probe, cmp[i])
             with m.If(reload_cmp):  # r = top and cmp are both reloaded; else both hold
                 m.d.sync += h.eq(full)
             with m.Elif(stepping & meets_i):

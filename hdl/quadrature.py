@@ -224,19 +224,29 @@ class QuadratureDecoder(wiring.Component):
         # `age_full` (age at all ones) is registered one clock ahead (age == all ones - 1 and
         # counting), and enters the incrementer straight from its flip-flop (init 0, so not an
         # inverted iCE40 flip-flop with a LUT behind it) as the all-ones addend:
-        # age + 1 + (-age_full) = the saturating age + 1, with no LUT in front of the carry chain.
+        # lo + 1 + (-age_full) = the saturating lo + 1, with no LUT in front of the carry chain.
+        # The incrementer is two halves: the upper one adds `lo_wraps`, a flip-flop kept by the
+        # same next-value rules (lo at all ones and the age not full), so no carry chain is
+        # longer than half the timer (iCE40 UP5K Fmax).
+        w = self._timer_width
+        h = w // 2
+        age = self.edge_age_cycles
         age_full = Signal()
-        age_plus_one = Signal(self._timer_width)
-        m.d.comb += age_plus_one.eq(
-            (Cat(C(1, 1), self.edge_age_cycles) + Cat(C(1, 1), age_full.replicate(self._timer_width)))[1:])
+        lo_wraps = Signal()
+        lo_plus_one = (Cat(C(1, 1), age[:h]) + Cat(C(1, 1), age_full.replicate(h)))[1:h + 1]
+        age_plus_one = Signal(w)
+        m.d.comb += age_plus_one.eq(Cat(lo_plus_one, age[h:] + lo_wraps))
+        lo_max_next = age[:h] == (1 << h) - 2  # lo + 1 is all ones (only used while not full)
+        full_next = age_full | (age == (1 << w) - 2)
         with m.If(step):
-            m.d.sync += [timer_started.eq(1), self.edge_age_cycles.eq(0), age_full.eq(0)]
+            m.d.sync += [timer_started.eq(1), age.eq(0), age_full.eq(0), lo_wraps.eq(0)]
             with m.If(timer_started):
                 m.d.sync += self.edge_period_cycles.eq(age_plus_one)
         with m.Else():
             m.d.sync += [
-                self.edge_age_cycles.eq(age_plus_one),
-                age_full.eq(age_full | (self.edge_age_cycles == (1 << self._timer_width) - 2)),
+                age.eq(age_plus_one),
+                age_full.eq(full_next),
+                lo_wraps.eq(~full_next & lo_max_next),
             ]
 
         # Index latch on the accepted rising index edge.

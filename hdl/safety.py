@@ -5,6 +5,9 @@ from amaranth.lib import wiring
 from amaranth.lib.cdc import FFSynchronizer
 from amaranth.lib.wiring import In, Out
 
+from deltaservo.hdl.kept import kept
+from deltaservo.hdl.regmap import DEFAULT_WATCHDOG_STROBES
+
 __all__ = ["SafetyMonitor", "SafetyParameterError", "ESTOP_RESPONSE_CYCLES", "WATCHDOG_RESPONSE_CYCLES"]
 
 #: Cycles from the cycle in which ``estop_n`` reads 0 (set before the clock edge) to the first
@@ -71,13 +74,22 @@ class SafetyMonitor(wiring.Component):
         from ``watchdog_strobes_next: In(16)`` (the value ``watchdog_strobes`` holds in the
         next cycle, e.g. the register bank's lookahead port). The outputs are the same, clock
         for clock, as with False when that input is what it says.
+    watchdog_strobes_init : int 0..65535, default the map's WATCHDOG_STROBES reset
+        With ``lookahead``: the value ``watchdog_strobes`` holds in cycle 0 (the bank's reset
+        value), for the flip-flop that mirrors ``watchdog_strobes != 0``.
     """
 
-    def __init__(self, *, lookahead=False):
+    def __init__(self, *, lookahead=False, watchdog_strobes_init=DEFAULT_WATCHDOG_STROBES):
         if not isinstance(lookahead, bool):
             self._MustUse__silence = True  # a rejected instance is not an unused design
             raise SafetyParameterError(f"lookahead must be True or False, not {lookahead!r}")
+        if isinstance(watchdog_strobes_init, bool) or not isinstance(watchdog_strobes_init, int) \
+                or not 0 <= watchdog_strobes_init <= _U16_MAX:
+            self._MustUse__silence = True
+            raise SafetyParameterError(
+                f"watchdog_strobes_init must be an integer in 0..65535, not {watchdog_strobes_init!r}")
         self.lookahead = lookahead
+        self._wd_init = watchdog_strobes_init
         members = {
             "strobe": In(1), "applied": In(1), "seq": In(32), "watchdog_strobes": In(16),
             "estop_n": In(1), "clear": In(1),
@@ -100,7 +112,14 @@ class SafetyMonitor(wiring.Component):
         # the firmware.
         missed = Signal(16)
         fed = Signal(init=1)
-        wd_on = self.watchdog_strobes != 0
+        if self.lookahead:
+            # watchdog_strobes != 0 as a flip-flop, from the next value (no 16-bit OR in front of
+            # the counter's enables)
+            wd_on = Signal(init=int(self._wd_init != 0))
+            wd_on_next = kept(m, "wd_on_next", self.watchdog_strobes_next != 0)
+            m.d.sync += wd_on.eq(wd_on_next)
+        else:
+            wd_on = self.watchdog_strobes != 0
 
         missed_next = Signal(16)
         m.d.comb += missed_next.eq(missed)
@@ -136,7 +155,7 @@ class SafetyMonitor(wiring.Component):
                 m.d.sync += missed_plus_one.eq(missed_plus_one + 1)
             with m.Else():
                 m.d.comb += ge_next.eq(ge_kept)
-            m.d.sync += wd_cause.eq((n_next != 0) & ge_next)
+            m.d.sync += wd_cause.eq(wd_on_next & ge_next)
         else:
             wd_cause = wd_on & (missed >= self.watchdog_strobes)
         estop_cause = ~estop_n_sync

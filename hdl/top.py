@@ -101,7 +101,7 @@ class ServoCore(wiring.Component):
         m.submodules.timebase = tb = SampleTimebase()
         # lookahead: the apply-point compares come from flip-flops (UP5K Fmax), same behaviour
         m.submodules.command = cmd = CommandPath(n, lookahead=True)
-        m.submodules.safety = saf = SafetyMonitor(lookahead=True)
+        m.submodules.safety = saf = SafetyMonitor(lookahead=True, watchdog_strobes_init=rm.definition("WATCHDOG_STROBES").reset)
         decs = []
         for i in range(n):
             dec = QuadratureDecoder()

@@ -218,7 +218,7 @@ def test_lookahead_mode_matches_the_cycle_model_with_watchdog_strobes_changing_a
             "applied": int(rng.random() < 0.04), "watchdog_strobes": limits[cycle],
             "estop_n": estop_n, "clear": int(rng.random() < 0.05)})
 
-    dut = SafetyMonitor(lookahead=True)
+    dut = SafetyMonitor(lookahead=True, watchdog_strobes_init=limits[0])
     trace = []
 
     async def testbench(ctx):
@@ -241,3 +241,8 @@ def test_lookahead_mode_matches_the_cycle_model_with_watchdog_strobes_changing_a
 def test_lookahead_must_be_a_bool():
     with pytest.raises(ValueError, match=r"^lookahead must be True or False, not 'yes'$"):
         SafetyMonitor(lookahead="yes")
+
+
+def test_watchdog_strobes_init_out_of_range_is_a_one_line_error():
+    with pytest.raises(ValueError, match=r"^watchdog_strobes_init must be an integer in 0..65535, not 70000$"):
+        SafetyMonitor(lookahead=True, watchdog_strobes_init=70000)
