@@ -233,10 +233,11 @@ class RegisterBank(wiring.Component):
                 m.d.comb += [lanes[lane].eq(hit[placed.address] & p_sel[lane]),
                              nxt[lo:hi].eq(Mux(lanes[lane], p_dat[lo:hi], value[lo:hi]))]
 
-        # Read, in two halves. Clock n: within each block of 2**READ_BLOCK_BITS addresses the low
-        # address bits select the word, registered as 0 unless the request is a read of that block
-        # (a synchronous reset, no logic); so the value read is the register as it is in clock n.
-        # Clock n + 1: one OR over the blocks into dat_r.
+        # Read, in two halves. Every clock, within each block of 2**READ_BLOCK_BITS addresses the
+        # low address bits select a word, registered as 0 unless the address is in that block (a
+        # synchronous reset from one LUT of the address, no request logic in front of it); in the
+        # request clock n that is the requested register as it is in clock n. Clock n + 1: one OR
+        # over the blocks into dat_r, loaded only for a read.
         by_block = {}
         for placed in rm.registers:
             by_block.setdefault(placed.address >> bb, []).append(placed)
@@ -249,7 +250,7 @@ class RegisterBank(wiring.Component):
             words.append(word)
             if blk not in hi_of:
                 hi_of[blk] = kept(m, f"adr_hi_{blk}", bus.adr[bb:] == blk)
-            with m.If(rd & hi_of[blk]):
+            with m.If(hi_of[blk]):
                 with m.Switch(bus.adr[:bb]):
                     for placed in regs:
                         reg = placed.register
@@ -265,7 +266,7 @@ class RegisterBank(wiring.Component):
             with m.Else():
                 m.d.sync += word.eq(0)
         unmapped_block = Signal()
-        m.d.sync += unmapped_block.eq(rd & ~Cat(*[hi_of[blk] for blk in by_block]).any())
+        m.d.sync += unmapped_block.eq(~Cat(*[hi_of[blk] for blk in by_block]).any())
         merged = Mux(unmapped_block, UNMAPPED_READ_VALUE, 0)
         for word in words:
             merged = merged | word

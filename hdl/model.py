@@ -63,7 +63,7 @@ from deltaservo.hdl.dac import HALF_PERIODS_PER_FRAME, PU_REF_BIT, REG_DAC, fram
 from deltaservo.hdl.dac import ADDR_ALL, RANGE_BIPOLAR_10V, REG_POWER, REG_RANGE
 from deltaservo.hdl.formats import COMMAND_BITS, COMMAND_FRAC_BITS
 from deltaservo.hdl.pwm import MUL_CYCLES_PER_CHANNEL
-from deltaservo.hdl.quadrature import SETTLE_CYCLES
+from deltaservo.hdl.quadrature import FILTER_COPY_CYCLES, SETTLE_CYCLES
 from deltaservo.hdl.regmap import (BUS_ACCESS_CYCLES, DEFAULT_CLK_HZ, DEFAULT_PWM_FREQUENCY_HZ,
                                    DEFAULT_SAMPLE_RATE_HZ, UNMAPPED_READ_VALUE, WRITE_EFFECT_CYCLES,
                                    Access, build_register_map)
@@ -690,7 +690,7 @@ class ServoCoreModel:
         elif name == "PWM_CONFIG":
             self._pwm_config_changes.append((t, value))
         elif name == "FILTER_CYCLES":
-            self._dec[axis].set_filter(t, value)
+            self._dec[axis].set_filter(t + FILTER_COPY_CYCLES, value)
         elif name == "COMMAND":
             r = self._cmd_reg[axis]
             r[0] = r[1] if t - 1 >= r[2] else r[0]  # the value before this write (seen in t - 1)

@@ -7,10 +7,12 @@ from amaranth.lib.wiring import In, Out
 
 from deltaservo.hdl.formats import POSITION_BITS
 
-__all__ = ["QuadratureDecoder", "FILTER_WIDTH", "SETTLE_CYCLES"]
+__all__ = ["QuadratureDecoder", "FILTER_WIDTH", "SETTLE_CYCLES", "FILTER_COPY_CYCLES"]
 
 #: Width of the ``filter_cycles`` input (filter length 0..255 clocks).
 FILTER_WIDTH = 8
+#: Clocks from a new ``filter_cycles`` input value to the filter using it.
+FILTER_COPY_CYCLES = 2
 #: Clocks after reset during which the filtered levels follow the synchronised pins without counting.
 SETTLE_CYCLES = 3
 
@@ -42,7 +44,8 @@ class QuadratureDecoder(wiring.Component):
         A synchronised input level that differs from the accepted level must be seen on
         ``max(filter_cycles, 1)`` consecutive clocks to be accepted; 0 and 1 both mean "filter off"
         (every synchronised change is accepted on the next clock). A change that reverts before it
-        is accepted is a glitch: rejected and counted. May be changed at any time.
+        is accepted is a glitch: rejected and counted. May be changed at any time; a new value
+        is used from the second clock after it is presented (``FILTER_COPY_CYCLES``).
     index_arm : 1 bit, pulse
         Arm the index latch: sets ``index_armed``, clears ``index_latched``. An index edge in the
         same clock is not latched.
@@ -100,10 +103,8 @@ class QuadratureDecoder(wiring.Component):
 
     Resources (default widths, yosys 0.70 ``synth_ice40`` of this core alone): 208 LUT4, 134 carry,
     212 flip-flops. Deepest register-to-register paths: the filter comparison (an 8-bit carry chain
-    fed by ``filter_cycles`` and a flip-flop, then 2-3 LUT levels) and the 32-bit position and
-    edge-timer incrementers (a carry chain fed by flip-flops, one LUT after it). ``filter_cycles``
-    is best driven from a flip-flop with reset value 0 in the bits that feed the chain (an iCE40
-    flip-flop that resets to 1 is stored inverted, with a LUT behind it).
+    fed by two flip-flops, then 2-3 LUT levels) and the 32-bit position incrementer (a carry
+    chain fed by flip-flops, one LUT after it); the edge timer is two 16-bit halves.
     """
 
     def __init__(self, position_width=POSITION_BITS, *, timer_width=32, error_count_width=16):
@@ -165,21 +166,32 @@ class QuadratureDecoder(wiring.Component):
         # The filter state ignores the domain reset (one LUT input less on its paths): reset
         # restarts `settling`, which reloads it before any output depends on it again.
         level = Signal(3, reset_less=True)  # accepted (filtered) levels of A, B, index
+        # `ripe` (the pending change is accepted in this clock) is a flip-flop per phase, decided
+        # one clock ahead, so that only one LUT sits between it and the filter state it resets.
+        # That needs next clock's filter length at hand: the filter uses `filter_cycles` as
+        # presented FILTER_COPY_CYCLES = 2 clocks earlier, through two flip-flops of the
+        # derived values (no reset value, so not inverted iCE40 flip-flops with a LUT behind;
+        # settling loads them before the filter uses them):
+        n_minus_one = Signal(FILTER_WIDTH, reset_less=True)  # max(n, 1) - 1 of the next clock's n
+        n_le_one = Signal(reset_less=True)                   # the next clock's n <= 1
+        m.d.sync += [
+            n_minus_one.eq(Mux(self.filter_cycles == 0, 0, self.filter_cycles - 1)),
+            n_le_one.eq(self.filter_cycles <= 1),
+        ]
         accept = Signal(3)      # the accepted level flips at this clock edge
         glitch = Signal(3)      # a pending change reverted before acceptance
         for k in range(3):
             # The filter counts clocks of a pending change (0 .. 254, as `count` below), held as
-            # `count_inv = 254 - count` (= ~(count + 1) in 8 bits), so that the comparison
-            # `count + 1 >= filter_cycles` is the absent carry out of `filter_cycles + count_inv`: a
-            # carry chain straight from flip-flops, no adder or LUT in front of it (iCE40 UP5K Fmax).
-            # `pending` mirrors count != 0.
+            # `count_inv = 254 - count` (= ~(count + 1) in 8 bits). The next clock's count is
+            # count + 1 or 0, so the next `ripe` (count + 1 >= max(n, 1)) is either
+            # count + 1 >= max(n, 1) - 1, the absent carry out of `n_minus_one + count_inv` (a
+            # carry chain straight from flip-flops), or n <= 1. `pending` mirrors count != 0.
             count_inv = Signal(FILTER_WIDTH, init=(1 << FILTER_WIDTH) - 2, reset_less=True,
                                name=f"filter_count_inv_{k}")
             pending = Signal(reset_less=True, name=f"filter_pending_{k}")
-            ripe = Signal(name=f"filter_ripe_{k}")
+            ripe = Signal(reset_less=True, name=f"filter_ripe_{k}")
             ripe_sum = Signal(FILTER_WIDTH + 1)
-            m.d.comb += ripe_sum.eq(self.filter_cycles + count_inv)
-            m.d.comb += ripe.eq(~ripe_sum[-1])
+            m.d.comb += ripe_sum.eq(n_minus_one + count_inv)
             differs = pins[k] != level[k]
             m.d.comb += [
                 accept[k].eq(~settling & differs & ripe),
@@ -188,9 +200,9 @@ class QuadratureDecoder(wiring.Component):
             # settling | accept | ~differs, simplified: a ripe count is cleared whether or not it
             # differs.
             with m.If(settling | ~differs | ripe):
-                m.d.sync += [count_inv.eq((1 << FILTER_WIDTH) - 2), pending.eq(0)]
+                m.d.sync += [count_inv.eq((1 << FILTER_WIDTH) - 2), pending.eq(0), ripe.eq(n_le_one)]
             with m.Else():
-                m.d.sync += [count_inv.eq(count_inv - 1), pending.eq(1)]
+                m.d.sync += [count_inv.eq(count_inv - 1), pending.eq(1), ripe.eq(~ripe_sum[-1])]
             # Loading the pin is a no-op when it equals the level, and is the flip when accepted.
             with m.If(settling | ripe):
                 m.d.sync += level[k].eq(pins[k])

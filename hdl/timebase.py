@@ -1,8 +1,10 @@
 """Sample timebase: the one strobe that paces sampling, control and output updates."""
 
-from amaranth import Module, Mux, Signal
+from amaranth import Cat, Module, Mux, Signal
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
+
+from deltaservo.hdl.kept import kept_eq
 
 __all__ = ["SampleTimebase"]
 
@@ -86,16 +88,24 @@ class SampleTimebase(wiring.Component):
 
         m.d.comb += self.strobe.eq(self.enable & at_zero)
 
+        # The incrementer in two 16-bit halves: the upper one adds `lo_wraps`, a flip-flop that is
+        # 1 exactly when the lower half is at all ones, so no carry chain is longer than 16 bits.
+        lo_wraps = Signal()
         with m.If(~self.enable | wrap):
-            m.d.sync += [self.phase_cycles.eq(0), at_zero.eq(1), plus_one.eq(1)]
+            m.d.sync += [self.phase_cycles.eq(0), at_zero.eq(1), plus_one.eq(1), lo_wraps.eq(0)]
         with m.Else():
-            m.d.sync += [self.phase_cycles.eq(plus_one), at_zero.eq(0), plus_one.eq(plus_one + 1)]
+            m.d.sync += [
+                self.phase_cycles.eq(plus_one),
+                at_zero.eq(0),
+                plus_one.eq(Cat((plus_one[:16] + 1)[:16], plus_one[16:] + lo_wraps)),
+                lo_wraps.eq(kept_eq(m, "lo_almost_full", plus_one[:16], 0xFFFE)),
+            ]
         m.d.sync += wrap_short.eq(self.strobe & short)
         # Cleared (a flip-flop reset input, off the compare's path) on phase 0 and on the wrap.
         with m.If(~self.enable | wrap | at_zero):
             m.d.sync += wrap_long.eq(0)
         with m.Else():
-            m.d.sync += wrap_long.eq(plus_one == last_phase)
+            m.d.sync += wrap_long.eq(kept_eq(m, "at_last_phase", plus_one, last_phase))
 
         with m.If(self.strobe):
             m.d.sync += [

@@ -12,6 +12,7 @@ import pytest
 from amaranth.sim import Simulator
 
 from deltaservo.hdl.model import ServoCoreModel
+from deltaservo.hdl.quadrature import FILTER_COPY_CYCLES
 from deltaservo.hdl.regmap import BUS_ACCESS_CYCLES, WRITE_EFFECT_CYCLES, Access
 from deltaservo.hdl.top import ServoCore
 
@@ -411,8 +412,10 @@ def test_index_rise_in_the_arm_pulse_clock_is_not_latched_but_one_clock_later_is
 
 def test_lowering_the_filter_accepts_a_pending_level_when_the_new_value_takes_effect():
     """A with filter 200 is pending for ~100 clocks when FILTER_CYCLES drops to 2: the level is
-    accepted in the first clock the new value holds (the run is already longer), so its age at
-    the next strobe is strobe - (write + 1) - 2."""
+    accepted in the first clock the filter uses the new value (the run is already longer): the
+    register holds it from write + WRITE_EFFECT_CYCLES, the filter from FILTER_COPY_CYCLES later,
+    so the level's age at the next strobe (CONTROL write + WRITE_EFFECT_CYCLES) is
+    strobe - (write + WRITE_EFFECT_CYCLES + FILTER_COPY_CYCLES) - 2."""
     core, model = ServoCore(n_axes=3), ServoCoreModel(n_axes=3)
     st = Stimulus(core.regmap)
     c = st.write(1, "SAMPLE_PERIOD_CYCLES", 600)
@@ -420,11 +423,12 @@ def test_lowering_the_filter_accepts_a_pending_level_when_the_new_value_takes_ef
     c = st.write(c, "FILTER_CYCLES", 200, 0)
     st.encoder(100, 0, 1, 0)
     w = st.write(200, "FILTER_CYCLES", 2, 0)
-    c = st.write(w + 20, "CONTROL", 1)  # strobe in cycle c + 1
+    c = st.write(w + 20, "CONTROL", 1)  # strobe in cycle c + WRITE_EFFECT_CYCLES
     st.read(c + 50, "POSITION", 0)
     st.read(c + 52, "EDGE_AGE_CYCLES", 0)
     reads, _ = compare(core, model, st, c + 100)
-    assert [v for _, _, v in reads] == [1, (c + 1) - (w + 1) - 2]
+    strobe = c + WRITE_EFFECT_CYCLES
+    assert [v for _, _, v in reads] == [1, strobe - (w + WRITE_EFFECT_CYCLES + FILTER_COPY_CYCLES) - 2]
 
 
 def glitchy_events(rng, n_events):

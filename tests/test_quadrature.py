@@ -7,7 +7,7 @@ import pytest
 from amaranth.hdl import Fragment
 from amaranth.sim import Simulator
 
-from deltaservo.hdl.quadrature import SETTLE_CYCLES, QuadratureDecoder
+from deltaservo.hdl.quadrature import FILTER_COPY_CYCLES, SETTLE_CYCLES, QuadratureDecoder
 
 INPUTS = ("a", "b", "index", "filter_cycles", "index_arm", "clear")
 PULSES = ("index_arm", "clear")
@@ -46,6 +46,7 @@ class ReferenceDecoder:
         self.period = 0
         self.up = 0
         self.events = (0, 0, False)   # (phase delta, glitches, index rise) awaiting the decoder
+        self.filter_inputs = [0] * FILTER_COPY_CYCLES  # the filter length inputs it has yet to use
 
     def step(self, a, b, index, filter_cycles, index_arm=0, clear=0):
         self.clocks += 1
@@ -53,6 +54,8 @@ class ReferenceDecoder:
         self.stage2, self.stage1 = self.stage1, (a, b, index)
         old = list(self.accepted)
         glitches = 0
+        self.filter_inputs.append(filter_cycles)
+        filter_cycles = self.filter_inputs.pop(0)  # as presented FILTER_COPY_CYCLES clocks ago
         if self.clocks <= SETTLE_CYCLES:   # load the pin levels, no events
             self.accepted = old = list(seen)
         else:
