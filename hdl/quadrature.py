@@ -6,6 +6,7 @@ from amaranth.lib.cdc import FFSynchronizer
 from amaranth.lib.wiring import In, Out
 
 from deltaservo.hdl.formats import POSITION_BITS
+from deltaservo.hdl.kept import kept_eq
 
 __all__ = ["QuadratureDecoder", "FILTER_WIDTH", "SETTLE_CYCLES", "FILTER_COPY_CYCLES"]
 
@@ -223,9 +224,28 @@ class QuadratureDecoder(wiring.Component):
             index_rise.eq(accept[2] & ~level[2]),
         ]
 
-        position_next = Signal(signed(self._position_width))
-        m.d.comb += position_next.eq(self.position + Cat(step, down.replicate(self._position_width - 1)))
+        # The position adder in two halves (iCE40 UP5K Fmax: no 32-bit carry chain): the lower
+        # half adds the step, the upper one its carry or borrow, decided by two flip-flops that
+        # mirror "lower half all ones" and "lower half not zero" (kept by next-value rules).
+        pw = self._position_width
+        h = pw // 2
+        lo = self.position[:h]
+        lo_ones = Signal()                     # lo == all ones
+        lo_nonzero = Signal()                  # lo != 0 (reset 0: position resets to 0)
+        carry = step & ~down & lo_ones         # up across the boundary
+        borrow = step & down & ~lo_nonzero     # down across it
+        position_next = Signal(signed(pw))
+        m.d.comb += position_next.eq(Cat(
+            (lo + Cat(step, down.replicate(h - 1)))[:h] if h > 1 else lo ^ step,
+            self.position[h:] + Cat(carry | borrow, borrow.replicate(pw - h - 1))))
         m.d.sync += self.position.eq(position_next)
+        with m.If(step):
+            lo_at_top_minus_one = kept_eq(m, "lo_top_minus_one", lo, (1 << h) - 2)  # +1 -> all ones
+            lo_at_one = kept_eq(m, "lo_one", lo, 1)                                  # -1 -> zero
+            with m.If(down):
+                m.d.sync += [lo_ones.eq(~lo_nonzero), lo_nonzero.eq(~lo_at_one)]
+            with m.Else():
+                m.d.sync += [lo_ones.eq(lo_at_top_minus_one), lo_nonzero.eq(~lo_ones)]
         with m.If(step):
             m.d.sync += self.direction.eq(~down)
 
@@ -276,14 +296,22 @@ class QuadratureDecoder(wiring.Component):
         # steps), again to keep the filter logic and a carry chain in separate clock cycles.
         glitch_events = Signal(2)
         m.d.sync += glitch_events.eq(glitch[0] + glitch[1] + glitch[2])
+        # `illegal_full` mirrors illegal_count at all ones (kept by the same rules), so no 16-bit
+        # AND sits in front of the counter's enable; a clear loads this clock's events (at most
+        # 3 < all ones), so the glitch adder takes the count straight from its flip-flops.
+        count_max = (1 << self._error_count_width) - 1
+        illegal_full = Signal()
         with m.If(self.clear):
-            m.d.sync += self.illegal_count.eq(illegal)
-        with m.Elif(illegal & ~self.illegal_count.all()):
-            m.d.sync += self.illegal_count.eq(self.illegal_count + 1)
-        base = Mux(self.clear, 0, self.glitch_count)
+            m.d.sync += [self.illegal_count.eq(illegal), illegal_full.eq(0)]
+        with m.Elif(illegal & ~illegal_full):
+            m.d.sync += [self.illegal_count.eq(self.illegal_count + 1),
+                         illegal_full.eq(kept_eq(m, "illegal_almost_full", self.illegal_count, count_max - 1))]
         total = Signal(self._error_count_width + 1)
-        m.d.comb += total.eq(base + glitch_events)
-        m.d.sync += self.glitch_count.eq(Mux(total[-1], (1 << self._error_count_width) - 1, total[:-1]))
+        m.d.comb += total.eq(self.glitch_count + glitch_events)
+        with m.If(self.clear):
+            m.d.sync += self.glitch_count.eq(glitch_events)
+        with m.Else():
+            m.d.sync += self.glitch_count.eq(Mux(total[-1], count_max, total[:-1]))
         for flag, events in ((self.illegal_flag, illegal), (self.glitch_flag, glitch_events)):
             m.d.sync += flag.eq((flag & ~self.clear) | (events != 0))
 

@@ -121,11 +121,16 @@ class SafetyMonitor(wiring.Component):
         else:
             wd_on = self.watchdog_strobes != 0
 
+        if self.lookahead:
+            missed_plus_one = Signal(17, init=1)  # missed + 1, kept by the same three cases below
+            at_max = missed_plus_one[16]          # missed == 65535, from a flip-flop
+        else:
+            at_max = missed == _U16_MAX
         missed_next = Signal(16)
         m.d.comb += missed_next.eq(missed)
         with m.If(~wd_on | self.applied):
             m.d.comb += missed_next.eq(0)
-        with m.Elif(self.strobe & ~fed & (missed != _U16_MAX)):
+        with m.Elif(self.strobe & ~fed & ~at_max):
             m.d.comb += missed_next.eq(missed + 1)
         m.d.sync += missed.eq(missed_next)
 
@@ -142,7 +147,6 @@ class SafetyMonitor(wiring.Component):
             # against a register copy of missed + 1 side by side and select after, so that
             # neither the incrementer nor the selection sits in front of a compare's carry chain.
             wd_cause = Signal()
-            missed_plus_one = Signal(17, init=1)  # missed + 1, kept by the same three cases
             n_next = self.watchdog_strobes_next
             ge_kept = missed >= n_next
             ge_counted = missed_plus_one >= n_next
@@ -150,7 +154,7 @@ class SafetyMonitor(wiring.Component):
             with m.If(~wd_on | self.applied):
                 m.d.comb += ge_next.eq(0)
                 m.d.sync += missed_plus_one.eq(1)
-            with m.Elif(self.strobe & ~fed & (missed != _U16_MAX)):
+            with m.Elif(self.strobe & ~fed & ~at_max):
                 m.d.comb += ge_next.eq(ge_counted)
                 m.d.sync += missed_plus_one.eq(missed_plus_one + 1)
             with m.Else():
