@@ -6,7 +6,8 @@ Data flow per sample period (``sync`` clocks; ``t0`` = strobe cycle, phase 0)::
             INDEX_POSITION and SEQ are latched on the edge ending t0 (one edge for all axes)
     t0+1    snapshot readable on the bus; irq pin high (STATUS.irq_pending)
     ...     firmware reads the snapshot, writes COMMAND_i, writes TRIGGER.irq_ack|commit
-    tc      commit pulse (clock after the TRIGGER write request) -> CommandPath staged set
+    tc      commit pulse (2 clocks after the TRIGGER write request, WRITE_EFFECT_CYCLES) ->
+            CommandPath staged set
     ta      apply edge (APPLY_DELAY_CYCLES = d >= 1: edge ending phase d; d = 0: tc + 1);
             ``active`` changes for every axis on that one edge, ``applied`` pulses
     ta+1    DAC: the SPI transfer of all channels starts (Ad5754Master ``start``), LDAC at its
@@ -54,8 +55,10 @@ class ServoCore(wiring.Component):
     of SAMPLE_PERIOD_CYCLES (``sample_rate_hz``), PWM_TOP_CYCLES (``pwm_frequency_hz``) and
     DAC_SCLK_DIV (SCLK ≤ 30 MHz). Bad parameters raise ValueError naming the value.
 
-    Latencies: strobe -> snapshot readable and irq high: 1 clock. Bus read: ack and data 1 clock
-    after the request. Commit -> ``active``: see :class:`~deltaservo.hdl.command.CommandPath`.
+    Latencies: strobe -> snapshot readable and irq high: 1 clock. Bus: one wait state, ack and
+    data 2 clocks after the request, a write in its register 2 clocks after it
+    (:mod:`deltaservo.hdl.bank`). Commit -> ``active``: see
+    :class:`~deltaservo.hdl.command.CommandPath`.
     ``applied`` -> DAC ``start``: 2 clocks when the DAC is idle.
     """
 
