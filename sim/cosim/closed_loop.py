@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from deltaservo.hdl.regmap import BUS_ACCESS_CYCLES
 from deltaservo.sim.cosim.build import JOB_FILE, RESULT_FILE
 
 __all__ = ["CosimJobError", "run_cosim", "cosim_job", "loop_setup", "closed_loop", "PROGRESS_FILE",
@@ -137,7 +138,7 @@ class _Driver:
             word = await self.bus.access(tx.address, cycle=tx.fpga_cycle)
         else:
             word = await self.bus.access(tx.address, tx.value, cycle=tx.fpga_cycle)
-        rec_cycle = self.bus.free_cycle - 2
+        rec_cycle = self.bus.free_cycle - BUS_ACCESS_CYCLES
         if rec_cycle != tx.fpga_cycle:
             raise RuntimeError(f"{tx.label} stamped for cycle {tx.fpga_cycle} was issued in {rec_cycle}")
         return word if tx.kind == "read" else None
@@ -169,7 +170,6 @@ async def closed_loop(dut, job: dict, hooks=None, testbench_cls=None) -> dict:
 
     from deltaservo.firmware_model.timebase import first_strobe_from_irq
     from deltaservo.hdl.formats import command_to_volts
-    from deltaservo.hdl.regmap import BUS_ACCESS_CYCLES
     from deltaservo.sim.cosim.bus import WishboneMaster
     from deltaservo.sim.cosim.plant_adapter import PlantAdapter
     from deltaservo.sim.cosim.tb import Testbench

@@ -30,6 +30,8 @@
 
 from __future__ import annotations
 
+from deltaservo.hdl.regmap import BUS_ACCESS_CYCLES
+
 __all__ = ["FaultError", "make_hooks", "FAULT_KINDS", "ACTION_OPS", "INJECT_LEAD_CYCLES",
            "check_actions", "ScenarioModelPort"]
 
@@ -84,8 +86,8 @@ def check_actions(actions) -> list[dict]:
         out.append(dict(a))
     bus = sorted(a["cycle"] for a in out if a["op"] in ("read", "write"))
     for c0, c1 in zip(bus, bus[1:]):
-        if c1 < c0 + 2:
-            raise FaultError(f"bus actions at cycles {c0} and {c1} are less than 2 cycles apart")
+        if c1 < c0 + BUS_ACCESS_CYCLES:
+            raise FaultError(f"bus actions at cycles {c0} and {c1} are less than {BUS_ACCESS_CYCLES} cycles apart")
     return sorted(out, key=lambda a: a["cycle"] - (INJECT_LEAD_CYCLES if a["op"] == "inject" else 0))
 
 
@@ -178,7 +180,7 @@ class _Scenario:
         for a in actions:
             c = t0 + a["cycle"]
             word = await bus.access(a["address"], a.get("value"), cycle=c)
-            if bus.free_cycle - 2 != c:
+            if bus.free_cycle - BUS_ACCESS_CYCLES != c:
                 raise FaultError(f"{a['op']} action of cycle {a['cycle']} found the bus busy")
             if a["op"] == "read":
                 self.reads.append([a["cycle"], a["address"], word])

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import cocotb
 
-from deltaservo.hdl.regmap import build_register_map
+from deltaservo.hdl.regmap import WRITE_EFFECT_CYCLES, build_register_map
 from deltaservo.sim.cosim.build import JOB_FILE, RESULT_FILE
 from deltaservo.sim.cosim.bus import WishboneMaster
 from deltaservo.sim.cosim.tb import EncoderWindow, Testbench
@@ -40,7 +40,7 @@ async def encoder_snapshots(dut):
     await bus.write("SAMPLE_PERIOD_CYCLES", period)
     enable = bus.free_cycle
     await bus.write("CONTROL", 1, cycle=enable)
-    t0 = enable + 1  # first strobe: the first cycle enable reads 1
+    t0 = enable + WRITE_EFFECT_CYCLES  # first strobe: the first cycle enable reads 1
     rng = random.Random(job["seed"])
     counts = [0] * rm.n_axes
     windows, reads = [], []

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from deltaservo.hdl.formats import command_to_volts
-from deltaservo.hdl.regmap import MAGIC, UNMAPPED_READ_VALUE, build_register_map
+from deltaservo.hdl.regmap import (BUS_ACCESS_CYCLES, MAGIC, UNMAPPED_READ_VALUE, WRITE_EFFECT_CYCLES,
+                                   build_register_map)
 from deltaservo.hdl.safety import ESTOP_RESPONSE_CYCLES
 from deltaservo.sim.cosim.closed_loop import run_cosim
 from deltaservo.sim.cosim.faults import ScenarioModelPort
@@ -116,14 +117,14 @@ def test_estop_goes_safe_in_2_clocks_records_fault_seq_refuses_clear_while_press
             {"op": "read", "cycle": e + 1, "address": st},
             {"op": "probe", "cycle": e + ESTOP_RESPONSE_CYCLES - 1},
             {"op": "probe", "cycle": e + ESTOP_RESPONSE_CYCLES},
-            {"op": "read", "cycle": e + 3, "address": st},
+            {"op": "read", "cycle": e + 1 + BUS_ACCESS_CYCLES, "address": st},
             {"op": "write", "cycle": clear1, "address": A("TRIGGER"), "value": _trigger(clear_faults=1)},
-            {"op": "read", "cycle": clear1 + 2, "address": st},
+            {"op": "read", "cycle": clear1 + BUS_ACCESS_CYCLES, "address": st},
             {"op": "estop", "cycle": release, "pressed": False},
             {"op": "read", "cycle": release + 10, "address": st},
             {"op": "write", "cycle": clear2, "address": A("TRIGGER"), "value": _trigger(clear_faults=1)},
-            {"op": "read", "cycle": clear2 + 2, "address": st},
-            {"op": "read", "cycle": clear2 + 4, "address": A("FAULT_SEQ")}]
+            {"op": "read", "cycle": clear2 + BUS_ACCESS_CYCLES, "address": st},
+            {"op": "read", "cycle": clear2 + 2 * BUS_ACCESS_CYCLES, "address": A("FAULT_SEQ")}]
     sink = []
     cos = _cosim(cosim_sim, tmp_path, cosim_cache, acts)
     mod = _model(WINDOW_S, acts, sink)
@@ -135,14 +136,15 @@ def test_estop_goes_safe_in_2_clocks_records_fault_seq_refuses_clear_while_press
     def flags(c):
         return tuple(_field("STATUS", r[c], f) for f in ("safe", "drive_enable", "fault_estop"))
     assert flags(e + 1) == (0, 1, 0)
-    assert flags(e + 3) == (1, 0, 1)
-    assert flags(clear1 + 2) == (1, 0, 1)     # cause still present: clear refused
-    assert flags(release + 10) == (1, 0, 1)   # sticky after the release
-    assert flags(clear2 + 2) == (0, 1, 0)     # cleared once the pin is high
-    assert r[clear2 + 4] == e // P + 1        # SEQ of the period the e-stop hit
-    # plant: 0 V from the first boundary after the trip up to the re-enable (clear2 + 2), driven after
+    assert flags(e + 1 + BUS_ACCESS_CYCLES) == (1, 0, 1)
+    assert flags(clear1 + BUS_ACCESS_CYCLES) == (1, 0, 1)  # cause still present: clear refused
+    assert flags(release + 10) == (1, 0, 1)                # sticky after the release
+    assert flags(clear2 + BUS_ACCESS_CYCLES) == (0, 1, 0)  # cleared once the pin is high
+    assert r[clear2 + 2 * BUS_ACCESS_CYCLES] == e // P + 1  # SEQ of the period the e-stop hit
+    # plant: 0 V from the first boundary after the trip up to the re-enable (the clear pulse is in
+    # clear2 + WRITE_EFFECT_CYCLES, drive_enable high from the clock after), driven after
     en, pv = cos.meta["drive_enable"], cos.meta["plant_voltage_v"]
-    off, on = -(-(e + 2) // STEP), -(-(clear2 + 2) // STEP)
+    off, on = -(-(e + 2) // STEP), -(-(clear2 + WRITE_EFFECT_CYCLES + 1) // STEP)
     assert np.all(en[:off] == 1) and np.all(en[off:on] == 0) and np.all(en[on:] == 1)
     assert np.all(pv[off:on] == 0.0)
     assert np.any(pv[on:] != 0.0) and np.any(pv[:off] != 0.0)
@@ -159,7 +161,7 @@ def test_encoder_glitch_bursts_and_illegal_steps_are_counted_and_positions_stay_
              "count": 15, "period_cycles": 201},
             {"op": "inject", "axis": 2, "cycle": 4 * P + 11_000, "length_cycles": 40, "mask": 3,
              "count": 5, "period_cycles": 300}]
-    acts += [{"op": "read", "cycle": 6 * P + 30_000 + 2 * i, "address": A("ENC_ERRORS", i)} for i in range(3)]
+    acts += [{"op": "read", "cycle": 6 * P + 30_000 + BUS_ACCESS_CYCLES * i, "address": A("ENC_ERRORS", i)} for i in range(3)]
     sink = []
     cos = _cosim(cosim_sim, tmp_path, cosim_cache, acts)
     mod = _model(WINDOW_S, acts, sink)
@@ -184,7 +186,7 @@ def test_unmapped_and_read_only_accesses_set_bus_error_and_disturb_nothing(
            ("write", A("ID"), 0), ("write", A("SEQ"), 77), ("write", A("POSITION", 1), 1234),
            ("read", be, None), ("read", A("STATUS"), None), ("read", A("ID"), None), ("read", A("SEQ"), None),
            ("write", be, 0b111), ("read", be, None), ("read", A("STATUS"), None)]
-    acts = [{"op": op, "cycle": c + 2 * i, "address": adr, **({"value": v} if op == "write" else {})}
+    acts = [{"op": op, "cycle": c + BUS_ACCESS_CYCLES * i, "address": adr, **({"value": v} if op == "write" else {})}
             for i, (op, adr, v) in enumerate(ops)]
     sink = []
     cos = _cosim(cosim_sim, tmp_path, cosim_cache, acts)

@@ -2,13 +2,14 @@
 
 Expectations come from the cores' documented contracts, not from a run: the decoder latency
 ``3 + max(filter, 1)`` (hdl/quadrature.py), the immediate-mode commit path (hdl/command.py: commit
-pulse t -> applied t + 2), the top's applied -> DAC start of 2 clocks (hdl/top.py) and the DAC's
+pulse t -> applied t + 2; the pulse WRITE_EFFECT_CYCLES after the TRIGGER write), the top's applied -> DAC start of 2 clocks (hdl/top.py) and the DAC's
 ``start_to_ldac_cycles`` (hdl/dac.py).
 """
 
 import pytest
 
 from deltaservo.hdl.dac import start_to_ldac_cycles
+from deltaservo.hdl.regmap import WRITE_EFFECT_CYCLES
 from deltaservo.sim.cosim.build import BuildConfig, build
 
 pytestmark = [pytest.mark.cosim, pytest.mark.xdist_group("cosim-faults")]
@@ -30,8 +31,8 @@ def test_dac_receiver_shows_each_committed_set_after_one_ldac_at_the_documented_
         assert r["dac"] == r["commands"]
         assert r["stats"]["ldac_count"] == i
         assert r["stats"]["frames"] == 2 + 3 * i and r["stats"]["bad_frames"] == 0
-        # TRIGGER write in n -> pulse n + 1 -> applied n + 3 -> DAC start n + 5 -> LDAC
-        assert r["stats"]["ldac_cycle"] == r["commit_cycle"] + 5 + start_to_ldac_cycles(3, 0)
+        # TRIGGER write in n -> pulse n + WRITE_EFFECT_CYCLES = p -> applied p + 2 -> DAC start p + 4
+        assert r["stats"]["ldac_cycle"] == r["commit_cycle"] + WRITE_EFFECT_CYCLES + 4 + start_to_ldac_cycles(3, 0)
 
 
 @pytest.mark.parametrize("filter_cycles,phase", [(3, 0), (0, 2)])
