@@ -33,8 +33,10 @@ class CommandPath(wiring.Component):
         outputs are then the same, clock for clock, as with False, given that
         ``phase_zero``, ``phase_plus_one_cycles`` and the write inputs hold what their
         descriptions say and that ``apply_delay_cycles`` does not change in a cycle with
-        ``commit`` or the cycle before (the register bank cannot do that: a commit comes at
-        least 2 clocks after a write request ends). ``phase_cycles`` is then unused.
+        ``commit`` or the cycle before (the register bank cannot do that: its accesses are
+        3 clocks apart, so a commit pulse comes at least 3 clocks after a write took effect).
+        Of ``phase_cycles`` only bit 0 is then used (bit 0 of ``phase_plus_one_cycles`` is its
+        inverse).
 
     Lookahead inputs (only with ``lookahead=True``)
     ------------------------------------------------
@@ -136,14 +138,18 @@ class CommandPath(wiring.Component):
             match_next = Signal()
             reached_next = Signal()
             plus_one, stored = self.phase_plus_one_cycles, self.apply_delay_cycles
+            # bit 0 of phase + 1 is ~phase[0]: the inverse of a flip-flop that resets to 0, which
+            # the compare LUTs absorb (plus_one[0] resets to 1, so iCE40 stores it inverted behind
+            # a LUT of its own); for the byte compares only, the >= below keeps plus_one
+            eq_plus_one = Cat(~self.phase_cycles[0], plus_one[1:])
             written, lanes = self.apply_delay_write_data, self.apply_delay_write_lanes
             zero_lanes, match_lanes = [], []
             for k in range(4):  # compare both candidates per byte, select by the lane after
                 b = slice(8 * k, 8 * k + 8)
                 zero_lanes.append(kept(m, f"zero_lane{k}", Mux(lanes[k], kept_eq(m, f"zero_w{k}", written[b], 0),
                                                                kept_eq(m, f"zero_s{k}", stored[b], 0))))
-                match_lanes.append(kept(m, f"match_lane{k}", Mux(lanes[k], kept_eq(m, f"match_w{k}", plus_one[b], written[b]),
-                                                                 kept_eq(m, f"match_s{k}", plus_one[b], stored[b]))))
+                match_lanes.append(kept(m, f"match_lane{k}", Mux(lanes[k], kept_eq(m, f"match_w{k}", eq_plus_one[b], written[b]),
+                                                                 kept_eq(m, f"match_s{k}", eq_plus_one[b], stored[b]))))
             # d is stable around a commit, the only user, so the current d is the next one. The
             # 32-bit >= as two 16-bit halves side by side (two short carry chains, not one long).
             hi, lo = slice(16, 32), slice(0, 16)
