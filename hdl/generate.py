@@ -68,6 +68,13 @@ DEVICES = {
 }
 
 
+#: further nextpnr seeds :func:`synth_report` tries when a placement cannot be legalised
+PLACEMENT_RETRIES = 2
+#: wall time after which one nextpnr attempt counts as "no legal placement" (a normal run of the
+#: default build takes about a minute; a stuck legaliser runs for tens of minutes)
+PLACEMENT_TIMEOUT_S = 240
+
+
 class SynthesisToolMissing(OSError):
     """The optional synthesis tools are not installed."""
 
@@ -202,6 +209,8 @@ class SynthReport:
     fmax_mhz: float
     target_mhz: float
     tool_versions: str
+    seed: int = 1              # the nextpnr seed of this run
+    unplaced_seeds: tuple = ()  # seeds tried first whose placement nextpnr could not legalise
 
     def lines(self) -> list[str]:
         return [
@@ -211,6 +220,9 @@ class SynthReport:
             f"logic cells       {self.logic_cells_used} / {self.logic_cells_available}",
             f"Fmax (nextpnr)    {self.fmax_mhz:.1f} MHz (target {self.target_mhz:.0f} MHz: "
             f"{'met' if self.fmax_mhz >= self.target_mhz else 'NOT met'})",
+            f"nextpnr seed      {self.seed}" + (
+                f" (seed {', '.join(map(str, self.unplaced_seeds))}: no legal placement found)"
+                if self.unplaced_seeds else ""),
             f"tools             {self.tool_versions}",
         ]
 
@@ -268,15 +280,29 @@ def synth_report(device: str = "ice40-up5k", *, target_mhz: float = 50.0, work_d
             last = (result.stderr.strip().splitlines() or ["(no output)"])[-1]
             raise SynthesisFailed(f"yosys failed twice: {last}")
         stat = (work / "stat.txt").read_text()
-        cmd = [pnr_exe, *pnr_args, "--json", "harness.json", "--report", "report.json",
-               "--freq", str(target_mhz), "--seed", str(seed), "--timing-allow-fail"]
-        cmd.append("--pcf-allow-unconstrained" if pnr == "nextpnr-ice40" else "--lpf-allow-unconstrained")
-        result = subprocess.run(cmd, cwd=work, capture_output=True, text=True)
-        (work / "nextpnr.log").write_text(result.stderr)
-        if result.returncode != 0:
-            errors = [ln for ln in result.stderr.splitlines() if ln.startswith("ERROR")]
-            last = (errors or result.stderr.strip().splitlines() or ["(no output)"])[-1]
-            raise SynthesisFailed(f"{pnr} failed: {last}")
+        # nextpnr's heap placer sometimes cannot legalise a design near the UP5K's packing limits
+        # for one seed and can for the next: try up to PLACEMENT_RETRIES further seeds, and say so.
+        unplaced = []
+        for run_seed in range(seed, seed + 1 + PLACEMENT_RETRIES):
+            cmd = [pnr_exe, *pnr_args, "--json", "harness.json", "--report", "report.json",
+                   "--freq", str(target_mhz), "--seed", str(run_seed), "--timing-allow-fail"]
+            cmd.append("--pcf-allow-unconstrained" if pnr == "nextpnr-ice40" else "--lpf-allow-unconstrained")
+            try:
+                result = subprocess.run(cmd, cwd=work, capture_output=True, text=True,
+                                        timeout=PLACEMENT_TIMEOUT_S)
+            except subprocess.TimeoutExpired as exc:
+                log = exc.stderr.decode(errors="replace") if isinstance(exc.stderr, bytes) else (exc.stderr or "")
+                (work / "nextpnr.log").write_text(log)
+                last = f"no legal placement found within {PLACEMENT_TIMEOUT_S} s"
+            else:
+                (work / "nextpnr.log").write_text(result.stderr)
+                if result.returncode == 0:
+                    break
+                errors = [ln for ln in result.stderr.splitlines() if ln.startswith("ERROR")]
+                last = (errors or result.stderr.strip().splitlines() or ["(no output)"])[-1]
+            if "legal placement" not in last or run_seed == seed + PLACEMENT_RETRIES:
+                raise SynthesisFailed(f"{pnr} failed (seed {run_seed}): {last}")
+            unplaced.append(run_seed)
         report = json.loads((work / "report.json").read_text())
         yv = subprocess.run([yosys_exe, "-V"], capture_output=True, text=True).stdout.strip().split(" (")[0]
     if synth_cmd == "synth_ice40":
@@ -290,4 +316,5 @@ def synth_report(device: str = "ice40-up5k", *, target_mhz: float = 50.0, work_d
     fmax = min(v["achieved"] for v in report["fmax"].values())
     return SynthReport(device=device, luts=luts, ffs=ffs, logic_cells_used=lc["used"],
                        logic_cells_available=lc["available"], fmax_mhz=fmax, target_mhz=target_mhz,
-                       tool_versions=f"{yv}; {pnr} {importlib.metadata.version('yowasp-' + pnr)}")
+                       tool_versions=f"{yv}; {pnr} {importlib.metadata.version('yowasp-' + pnr)}",
+                       seed=run_seed, unplaced_seeds=tuple(unplaced))
