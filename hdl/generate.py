@@ -61,9 +61,15 @@ VERILATOR_WAIVERS = (
 )
 
 #: device name -> (nextpnr tool, nextpnr device arguments, yosys synth command)
+#: nextpnr's heap-placer timing weight for iCE40 (default 10): on the UP5K the default build then
+#: places with every seed tried and about 1 MHz faster (docs/hdl.md, round 4)
+ICE40_TIMING_WEIGHT = 40
+
 DEVICES = {
-    "ice40-up5k": ("nextpnr-ice40", ["--up5k", "--package", "sg48"], "synth_ice40"),
-    "ice40-hx8k": ("nextpnr-ice40", ["--hx8k", "--package", "ct256"], "synth_ice40"),
+    "ice40-up5k": ("nextpnr-ice40", ["--up5k", "--package", "sg48",
+                                     "--placer-heap-timingweight", str(ICE40_TIMING_WEIGHT)], "synth_ice40"),
+    "ice40-hx8k": ("nextpnr-ice40", ["--hx8k", "--package", "ct256",
+                                     "--placer-heap-timingweight", str(ICE40_TIMING_WEIGHT)], "synth_ice40"),
     "ecp5-25k": ("nextpnr-ecp5", ["--25k", "--package", "CABGA256"], "synth_ecp5"),
 }
 
