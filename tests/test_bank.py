@@ -306,6 +306,15 @@ def test_wishbone_signature_rejects_zero_address_width():
         wishbone_signature(0)
 
 
+def _random_bus_inputs(ctx, bus, rng, addresses):
+    """Drive one clock of random master signals (address from ``addresses``; cyc/stb random, so
+    requests start whenever the bank is free)."""
+    ctx.set(bus.adr, rng.choice(addresses)), ctx.set(bus.dat_w, rng.getrandbits(32))
+    ctx.set(bus.sel, rng.randrange(16)), ctx.set(bus.we, rng.randrange(2))
+    active = rng.randrange(2)
+    ctx.set(bus.cyc, active), ctx.set(bus.stb, active)
+
+
 def test_lookahead_port_shows_the_value_the_register_holds_in_the_next_cycle(regmap):
     rng = random.Random(5)
     bank = RegisterBank(regmap, lookahead=("APPLY_DELAY_CYCLES", "FILTER_CYCLES"))
@@ -315,11 +324,7 @@ def test_lookahead_port_shows_the_value_the_register_holds_in_the_next_cycle(reg
 
     async def tb(ctx):
         for _ in range(300):
-            adr = rng.choice([delay_adr, filter_adr[1], rng.randrange(64)])
-            ctx.set(bank.bus.adr, adr), ctx.set(bank.bus.dat_w, rng.getrandbits(32))
-            ctx.set(bank.bus.sel, rng.randrange(16)), ctx.set(bank.bus.we, rng.randrange(2))
-            active = rng.randrange(2)
-            ctx.set(bank.bus.cyc, active), ctx.set(bank.bus.stb, active)
+            _random_bus_inputs(ctx, bank.bus, rng, [delay_adr, filter_adr[1], rng.randrange(64)])
             before = (ctx.get(bank.apply_delay_cycles_next), ctx.get(bank.filter_cycles_next[1]))
             await ctx.tick()
             pairs.append((before, (ctx.get(bank.apply_delay_cycles), ctx.get(bank.filter_cycles[1]))))
@@ -342,11 +347,7 @@ def test_lookahead_write_lanes_and_data_merged_into_the_register_give_the_next_v
 
     async def tb(ctx):
         for _ in range(300):
-            adr = rng.choice([delay_adr, filter_adr[1], rng.randrange(64)])
-            ctx.set(bank.bus.adr, adr), ctx.set(bank.bus.dat_w, rng.getrandbits(32))
-            ctx.set(bank.bus.sel, rng.randrange(16)), ctx.set(bank.bus.we, rng.randrange(2))
-            active = rng.randrange(2)
-            ctx.set(bank.bus.cyc, active), ctx.set(bank.bus.stb, active)
+            _random_bus_inputs(ctx, bank.bus, rng, [delay_adr, filter_adr[1], rng.randrange(64)])
             delay = merge(ctx.get(bank.apply_delay_cycles_write_lanes),
                           ctx.get(bank.apply_delay_cycles_write_data), ctx.get(bank.apply_delay_cycles), 4)
             filt = merge(ctx.get(bank.filter_cycles_write_lanes[1]), ctx.get(bank.filter_cycles_write_data),
