@@ -124,14 +124,30 @@ class SafetyMonitor(wiring.Component):
         if self.lookahead:
             missed_plus_one = Signal(17, init=1)  # missed + 1, kept by the same three cases below
             at_max = missed_plus_one[16]          # missed == 65535, from a flip-flop
+            # reset 0 is exact: missed resets to 0 and 0 >= N only for N = 0 (watchdog off).
+            # missed_next is 0, missed or missed + 1: compare the next N against missed and
+            # against a register copy of missed + 1 side by side and select in the same three
+            # cases, so that neither the incrementer nor the selection sits in front of a
+            # compare's carry chain.
+            n_next = self.watchdog_strobes_next
+            ge_next = Signal()
         else:
             at_max = missed == _U16_MAX
         missed_next = Signal(16)
         m.d.comb += missed_next.eq(missed)
         with m.If(~wd_on | self.applied):
             m.d.comb += missed_next.eq(0)
+            if self.lookahead:
+                m.d.comb += ge_next.eq(0)
+                m.d.sync += missed_plus_one.eq(1)
         with m.Elif(self.strobe & ~fed & ~at_max):
             m.d.comb += missed_next.eq(missed + 1)
+            if self.lookahead:
+                m.d.comb += ge_next.eq(missed_plus_one >= n_next)
+                m.d.sync += missed_plus_one.eq(missed_plus_one + 1)
+        with m.Else():
+            if self.lookahead:
+                m.d.comb += ge_next.eq(missed >= n_next)
         m.d.sync += missed.eq(missed_next)
 
         with m.If(~wd_on):
@@ -142,23 +158,7 @@ class SafetyMonitor(wiring.Component):
             m.d.sync += fed.eq(1)
 
         if self.lookahead:
-            # reset 0 is exact: missed resets to 0 and 0 >= N only for N = 0 (watchdog off).
-            # missed_next is 0, missed or missed + 1: compare the next N against missed and
-            # against a register copy of missed + 1 side by side and select after, so that
-            # neither the incrementer nor the selection sits in front of a compare's carry chain.
             wd_cause = Signal()
-            n_next = self.watchdog_strobes_next
-            ge_kept = missed >= n_next
-            ge_counted = missed_plus_one >= n_next
-            ge_next = Signal()
-            with m.If(~wd_on | self.applied):
-                m.d.comb += ge_next.eq(0)
-                m.d.sync += missed_plus_one.eq(1)
-            with m.Elif(self.strobe & ~fed & ~at_max):
-                m.d.comb += ge_next.eq(ge_counted)
-                m.d.sync += missed_plus_one.eq(missed_plus_one + 1)
-            with m.Else():
-                m.d.comb += ge_next.eq(ge_kept)
             m.d.sync += wd_cause.eq(wd_on_next & ge_next)
         else:
             wd_cause = wd_on & (missed >= self.watchdog_strobes)
