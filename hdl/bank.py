@@ -193,7 +193,7 @@ class RegisterBank(wiring.Component):
         # Stage 2 (edge ending clock n + 1): the write takes effect.
         for placed in rm.registers:
             reg = placed.register
-            value = self._port(placed) if not (reg.access is Access.RO) else None
+            value = self._port(placed) if reg.access is not Access.RO else None
             if reg.access is Access.RW:
                 h = hit[placed.address]
                 # one flip-flop enable per byte lane: no per-bit merge logic
