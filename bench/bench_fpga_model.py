@@ -10,6 +10,7 @@ import math
 import time
 
 from deltaservo.hdl.model import ServoCoreModel
+from deltaservo.hdl.regmap import BUS_ACCESS_CYCLES
 
 QUAD_UP = [(0, 0), (1, 0), (1, 1), (0, 1)]
 
@@ -53,10 +54,11 @@ def run(seconds, edges_per_s, n_axes=3, clk_hz=50_000_000, sample_rate_hz=1000):
     trig = rm.definition("TRIGGER")
     ack_commit = trig.field("irq_ack").mask | trig.field("commit").mask
     t0 = time.process_time()
+    bus = BUS_ACCESS_CYCLES  # clocks from one access's request to the next one's
     c = 1
     for reg, v in (("APPLY_DELAY_CYCLES", period // 2), ("CONTROL", 1)):
         model.write(c, a(reg), v)
-        c += 2
+        c += bus
     n_periods = int(seconds * sample_rate_hz)
     for k in range(n_periods):
         for axis in range(n_axes):
@@ -66,14 +68,14 @@ def run(seconds, edges_per_s, n_axes=3, clk_hz=50_000_000, sample_rate_hz=1000):
         c = max(c, strobe + 1 + 2000)  # firmware wakes 40 us after the irq
         for reg in ("SEQ", "STATUS"):
             model.read(c, a(reg))
-            c += 2
+            c += bus
         for axis in range(n_axes):
             p = model.read(c, a("POSITION", axis))
-            model.read(c + 2, a("EDGE_PERIOD_CYCLES", axis))
-            model.write(c + 4, a("COMMAND", axis), (-(p & 0xFFFF)) & 0x7FFF)
-            c += 6
+            model.read(c + bus, a("EDGE_PERIOD_CYCLES", axis))
+            model.write(c + 2 * bus, a("COMMAND", axis), (-(p & 0xFFFF)) & 0x7FFF)
+            c += 3 * bus
         model.write(c, a("TRIGGER"), ack_commit)
-        c += 2
+        c += bus
         model.advance(min((k + 1) * period, int(seconds * clk_hz)))
     model.flush_pwm(int(seconds * clk_hz))
     wall = time.process_time() - t0
