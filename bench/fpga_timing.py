@@ -88,8 +88,12 @@ def main() -> int:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="deltaservo-timing-") as tmp:
         work = Path(args.keep or tmp)
-        result = synth_report(args.device, target_mhz=args.freq_mhz, seed=args.seed, work_dir=work,
-                              detailed_timing=True)
+        try:
+            result = synth_report(args.device, target_mhz=args.freq_mhz, seed=args.seed, work_dir=work,
+                                  detailed_timing=True)
+        except OSError as exc:  # tools missing or failed: one line, as the CLI does
+            print(f"fpga_timing: {exc}", file=sys.stderr)
+            return 1
         report = json.loads((work / "report.json").read_text())
     print("\n".join(result.lines()))
     print("\ncritical path (ns):")
