@@ -233,6 +233,18 @@ class SynthReport:
         ]
 
 
+def seed_spread_lines(reports: list[SynthReport]) -> list[str]:
+    """Fmax of runs that differ only in the nextpnr seed, and its spread: near a device's limits
+    one seed's figure can be 3 MHz off the next one's (docs/hdl.md, round 5)."""
+    fmax = sorted(r.fmax_mhz for r in reports)
+    met = sum(f >= reports[0].target_mhz for f in fmax)
+    return [
+        "Fmax by seed      " + ", ".join(f"{r.fmax_mhz:.1f} (seed {r.seed})" for r in reports) + " MHz",
+        f"Fmax spread       min {fmax[0]:.1f}, median {fmax[len(fmax) // 2]:.1f}, max {fmax[-1]:.1f} MHz"
+        f" (target {reports[0].target_mhz:.0f} MHz met with {met} of {len(fmax)} seeds)",
+    ]
+
+
 def _tool(name: str) -> str:
     exe = shutil.which(f"yowasp-{name}")
     if exe is None:

@@ -115,3 +115,32 @@ def test_report_without_synthesis_tools_says_how_to_install_them(tmp_path):
 def test_report_rejects_an_unknown_device():
     with pytest.raises(ValueError, match="device must be one of ice40-up5k, ice40-hx8k, ecp5-25k, not 'gw1n'"):
         generate.synth_report("gw1n")
+
+
+def _fake_report(seed, fmax_mhz):
+    return generate.SynthReport(device="ice40-up5k", luts=2440, ffs=2517, logic_cells_used=4149,
+                                logic_cells_available=5280, fmax_mhz=fmax_mhz, target_mhz=50.0,
+                                tool_versions="t", seed=seed)
+
+
+def test_report_with_several_seeds_prints_every_seed_and_the_spread(monkeypatch, capsys):
+    fmax_by_seed = {3: 48.8, 4: 51.0, 5: 46.2}
+    seen = []
+
+    def fake(device, *, target_mhz, work_dir, seed, **params):
+        seen.append(seed)
+        return _fake_report(seed, fmax_by_seed[seed])
+
+    monkeypatch.setattr(generate, "synth_report", fake)
+    assert cli.main(["hdl", "report", "--seed", "3", "--seeds", "3"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert seen == [3, 4, 5]
+    assert "Fmax (nextpnr)    48.8 MHz (target 50 MHz: NOT met)" in out  # the first seed's report
+    assert out[-2] == "Fmax by seed      48.8 (seed 3), 51.0 (seed 4), 46.2 (seed 5) MHz"
+    assert out[-1] == "Fmax spread       min 46.2, median 48.8, max 51.0 MHz (target 50 MHz met with 1 of 3 seeds)"
+
+
+def test_report_refuses_fewer_than_one_seed_in_one_line(capsys):
+    assert cli.main(["hdl", "report", "--seeds", "0"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--seeds must be at least 1, not 0" in err

@@ -35,6 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     rep.add_argument("--device", choices=_DEVICES, default="ice40-up5k")
     rep.add_argument("--freq-mhz", type=float, default=50.0, help="nextpnr target frequency (default 50)")
     rep.add_argument("--seed", type=int, default=1, help="nextpnr placement seed (default 1)")
+    rep.add_argument("--seeds", type=int, default=1,
+                     help="place and route with seeds SEED .. SEED + N - 1 and print the Fmax spread (default 1)")
     rep.add_argument("--keep", help="keep the synthesis files in this folder")
 
 
@@ -62,7 +64,10 @@ def run(args) -> int:
         else:
             print(text, end="")
         return 0
-    report = gen.synth_report(args.device, target_mhz=args.freq_mhz, work_dir=args.keep, seed=args.seed,
-                              **_params(args))
-    print("\n".join(report.lines()))
+    if args.seeds < 1:
+        raise ValueError(f"--seeds must be at least 1, not {args.seeds}")
+    # one synthesis and place-and-route per seed (--keep then holds the last run's files)
+    reports = [gen.synth_report(args.device, target_mhz=args.freq_mhz, work_dir=args.keep,
+                                seed=args.seed + k, **_params(args)) for k in range(args.seeds)]
+    print("\n".join(reports[0].lines() + (gen.seed_spread_lines(reports) if len(reports) > 1 else [])))
     return 0
