@@ -12,6 +12,7 @@ import importlib.metadata
 import json
 import os
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -42,6 +43,8 @@ __all__ = [
     "write_text_atomic",
     "ScanBridgeHarness",
     "synth_report",
+    "synth_reports",
+    "seed_spread_lines",
 ]
 
 #: Verilog module name of the generated top
@@ -240,7 +243,7 @@ def seed_spread_lines(reports: list[SynthReport]) -> list[str]:
     met = sum(f >= reports[0].target_mhz for f in fmax)
     return [
         "Fmax by seed      " + ", ".join(f"{r.fmax_mhz:.1f} (seed {r.seed})" for r in reports) + " MHz",
-        f"Fmax spread       min {fmax[0]:.1f}, median {fmax[len(fmax) // 2]:.1f}, max {fmax[-1]:.1f} MHz"
+        f"Fmax spread       min {fmax[0]:.1f}, median {statistics.median(fmax):.1f}, max {fmax[-1]:.1f} MHz"
         f" (target {reports[0].target_mhz:.0f} MHz met with {met} of {len(fmax)} seeds)",
     ]
 
@@ -275,8 +278,18 @@ def synth_report(device: str = "ice40-up5k", *, target_mhz: float = 50.0, work_d
 
     ``detailed_timing`` adds nextpnr's per-net arrival times to ``report.json`` in ``work_dir``
     (read by ``bench/fpga_timing.py``); the placement and the figures are the same."""
+    return synth_reports(device, target_mhz=target_mhz, work_dir=work_dir, seed=seed, seeds=1,
+                         detailed_timing=detailed_timing, **params)[0]
+
+
+def synth_reports(device: str = "ice40-up5k", *, target_mhz: float = 50.0, work_dir=None,
+                  seed: int = 1, seeds: int = 1, detailed_timing: bool = False, **params) -> list[SynthReport]:
+    """:func:`synth_report` for the nextpnr seeds ``seed .. seed + seeds - 1``: one synthesis,
+    one place and route per seed (``work_dir`` then holds the last one's files)."""
     if device not in DEVICES:
         raise ValueError(f"device must be one of {', '.join(DEVICES)}, not {device!r}")
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
+        raise ValueError(f"seeds must be an integer >= 1, not {seeds!r}")
     pnr, pnr_args, synth_cmd = DEVICES[device]
     yosys_exe, pnr_exe = _tool("yosys"), _tool(pnr)
     core = build_core(**params)
@@ -301,43 +314,49 @@ def synth_report(device: str = "ice40-up5k", *, target_mhz: float = 50.0, work_d
             last = (result.stderr.strip().splitlines() or ["(no output)"])[-1]
             raise SynthesisFailed(f"yosys failed twice: {last}")
         stat = (work / "stat.txt").read_text()
-        # nextpnr's heap placer sometimes cannot legalise a design near the UP5K's packing limits
-        # for one seed and can for the next: try up to PLACEMENT_RETRIES further seeds, and say so.
-        unplaced = []
-        for run_seed in range(seed, seed + 1 + PLACEMENT_RETRIES):
-            cmd = [pnr_exe, *pnr_args, "--json", "harness.json", "--report", "report.json",
-                   "--freq", str(target_mhz), "--seed", str(run_seed), "--timing-allow-fail"]
-            cmd.append("--pcf-allow-unconstrained" if pnr == "nextpnr-ice40" else "--lpf-allow-unconstrained")
-            if detailed_timing:
-                cmd.append("--detailed-timing-report")
-            try:
-                result = subprocess.run(cmd, cwd=work, capture_output=True, text=True,
-                                        timeout=PLACEMENT_TIMEOUT_S)
-            except subprocess.TimeoutExpired as exc:
-                log = exc.stderr.decode(errors="replace") if isinstance(exc.stderr, bytes) else (exc.stderr or "")
-                (work / "nextpnr.log").write_text(log)
-                last = f"no legal placement found within {PLACEMENT_TIMEOUT_S} s"
-            else:
-                (work / "nextpnr.log").write_text(result.stderr)
-                if result.returncode == 0:
-                    break
-                errors = [ln for ln in result.stderr.splitlines() if ln.startswith("ERROR")]
-                last = (errors or result.stderr.strip().splitlines() or ["(no output)"])[-1]
-            if "legal placement" not in last or run_seed == seed + PLACEMENT_RETRIES:
-                raise SynthesisFailed(f"{pnr} failed (seed {run_seed}): {last}")
-            unplaced.append(run_seed)
-        report = json.loads((work / "report.json").read_text())
         yv = subprocess.run([yosys_exe, "-V"], capture_output=True, text=True).stdout.strip().split(" (")[0]
-    if synth_cmd == "synth_ice40":
-        luts = _count_cells(stat, ("SB_LUT4",))
-        ffs = _count_cells(stat, ("SB_DFF",))
-        lc = report["utilization"]["ICESTORM_LC"]
-    else:
-        luts = _count_cells(stat, ("LUT4",))
-        ffs = _count_cells(stat, ("TRELLIS_FF",))
-        lc = report["utilization"]["TRELLIS_COMB"]
-    fmax = min(v["achieved"] for v in report["fmax"].values())
-    return SynthReport(device=device, luts=luts, ffs=ffs, logic_cells_used=lc["used"],
-                       logic_cells_available=lc["available"], fmax_mhz=fmax, target_mhz=target_mhz,
-                       tool_versions=f"{yv}; {pnr} {importlib.metadata.version('yowasp-' + pnr)}",
-                       seed=run_seed, unplaced_seeds=tuple(unplaced))
+        if synth_cmd == "synth_ice40":
+            luts, ffs, lc_kind = _count_cells(stat, ("SB_LUT4",)), _count_cells(stat, ("SB_DFF",)), "ICESTORM_LC"
+        else:
+            luts, ffs, lc_kind = _count_cells(stat, ("LUT4",)), _count_cells(stat, ("TRELLIS_FF",)), "TRELLIS_COMB"
+        reports = []
+        for first_seed in range(seed, seed + seeds):
+            report, run_seed, unplaced = _place_and_route(work, pnr, pnr_exe, pnr_args, target_mhz,
+                                                          first_seed, detailed_timing)
+            lc = report["utilization"][lc_kind]
+            reports.append(SynthReport(
+                device=device, luts=luts, ffs=ffs, logic_cells_used=lc["used"],
+                logic_cells_available=lc["available"],
+                fmax_mhz=min(v["achieved"] for v in report["fmax"].values()), target_mhz=target_mhz,
+                tool_versions=f"{yv}; {pnr} {importlib.metadata.version('yowasp-' + pnr)}",
+                seed=run_seed, unplaced_seeds=tuple(unplaced)))
+    return reports
+
+
+def _place_and_route(work, pnr, pnr_exe, pnr_args, target_mhz, seed, detailed_timing):
+    """(nextpnr's report, the seed that placed, the seeds tried before that could not) of one run."""
+    # nextpnr's heap placer sometimes cannot legalise a design near the UP5K's packing limits
+    # for one seed and can for the next: try up to PLACEMENT_RETRIES further seeds, and say so.
+    unplaced = []
+    for run_seed in range(seed, seed + 1 + PLACEMENT_RETRIES):
+        cmd = [pnr_exe, *pnr_args, "--json", "harness.json", "--report", "report.json",
+               "--freq", str(target_mhz), "--seed", str(run_seed), "--timing-allow-fail"]
+        cmd.append("--pcf-allow-unconstrained" if pnr == "nextpnr-ice40" else "--lpf-allow-unconstrained")
+        if detailed_timing:
+            cmd.append("--detailed-timing-report")
+        try:
+            result = subprocess.run(cmd, cwd=work, capture_output=True, text=True,
+                                    timeout=PLACEMENT_TIMEOUT_S)
+        except subprocess.TimeoutExpired as exc:
+            log = exc.stderr.decode(errors="replace") if isinstance(exc.stderr, bytes) else (exc.stderr or "")
+            (work / "nextpnr.log").write_text(log)
+            last = f"no legal placement found within {PLACEMENT_TIMEOUT_S} s"
+        else:
+            (work / "nextpnr.log").write_text(result.stderr)
+            if result.returncode == 0:
+                return json.loads((work / "report.json").read_text()), run_seed, unplaced
+            errors = [ln for ln in result.stderr.splitlines() if ln.startswith("ERROR")]
+            last = (errors or result.stderr.strip().splitlines() or ["(no output)"])[-1]
+        if "legal placement" not in last or run_seed == seed + PLACEMENT_RETRIES:
+            raise SynthesisFailed(f"{pnr} failed (seed {run_seed}): {last}")
+        unplaced.append(run_seed)

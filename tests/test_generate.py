@@ -127,11 +127,11 @@ def test_report_with_several_seeds_prints_every_seed_and_the_spread(monkeypatch,
     fmax_by_seed = {3: 48.8, 4: 51.0, 5: 46.2}
     seen = []
 
-    def fake(device, *, target_mhz, work_dir, seed, **params):
-        seen.append(seed)
-        return _fake_report(seed, fmax_by_seed[seed])
+    def fake(device, *, target_mhz, work_dir, seed, seeds, **params):
+        seen.extend(range(seed, seed + seeds))
+        return [_fake_report(k, fmax_by_seed[k]) for k in range(seed, seed + seeds)]
 
-    monkeypatch.setattr(generate, "synth_report", fake)
+    monkeypatch.setattr(generate, "synth_reports", fake)
     assert cli.main(["hdl", "report", "--seed", "3", "--seeds", "3"]) == 0
     out = capsys.readouterr().out.splitlines()
     assert seen == [3, 4, 5]
@@ -144,3 +144,8 @@ def test_report_refuses_fewer_than_one_seed_in_one_line(capsys):
     assert cli.main(["hdl", "report", "--seeds", "0"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--seeds must be at least 1, not 0" in err
+
+
+def test_seed_spread_median_of_an_even_count_is_the_mean_of_the_middle_two():
+    lines = generate.seed_spread_lines([_fake_report(1, 48.8), _fake_report(2, 49.6)])
+    assert lines[1].startswith("Fmax spread       min 48.8, median 49.2, max 49.6 MHz")

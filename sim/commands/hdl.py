@@ -66,8 +66,7 @@ def run(args) -> int:
         return 0
     if args.seeds < 1:
         raise ValueError(f"--seeds must be at least 1, not {args.seeds}")
-    # one synthesis and place-and-route per seed (--keep then holds the last run's files)
-    reports = [gen.synth_report(args.device, target_mhz=args.freq_mhz, work_dir=args.keep,
-                                seed=args.seed + k, **_params(args)) for k in range(args.seeds)]
+    reports = gen.synth_reports(args.device, target_mhz=args.freq_mhz, work_dir=args.keep, seed=args.seed,
+                                seeds=args.seeds, **_params(args))
     print("\n".join(reports[0].lines() + (gen.seed_spread_lines(reports) if len(reports) > 1 else [])))
     return 0
