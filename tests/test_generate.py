@@ -143,7 +143,7 @@ def test_report_with_several_seeds_prints_every_seed_and_the_spread(monkeypatch,
 def test_report_refuses_fewer_than_one_seed_in_one_line(capsys):
     assert cli.main(["hdl", "report", "--seeds", "0"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "--seeds must be at least 1, not 0" in err
+    assert err.count("\n") == 1 and "seeds must be an integer >= 1, not 0" in err
 
 
 def test_seed_spread_median_of_an_even_count_is_the_mean_of_the_middle_two():

@@ -64,8 +64,6 @@ def run(args) -> int:
         else:
             print(text, end="")
         return 0
-    if args.seeds < 1:
-        raise ValueError(f"--seeds must be at least 1, not {args.seeds}")
     reports = gen.synth_reports(args.device, target_mhz=args.freq_mhz, work_dir=args.keep, seed=args.seed,
                                 seeds=args.seeds, **_params(args))
     print("\n".join(reports[0].lines() + (gen.seed_spread_lines(reports) if len(reports) > 1 else [])))
