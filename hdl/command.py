@@ -1,12 +1,15 @@
 """Command path: per-axis shadow registers, one atomic commit, one apply edge per update."""
 
-from amaranth import Cat, Module, Mux, Signal, signed
+from amaranth import C, Cat, Module, Mux, Signal, signed
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
 from deltaservo.hdl.kept import kept, kept_eq
 
-__all__ = ["CommandPath", "CommandPathParameterError"]
+__all__ = ["CommandPath", "CommandPathParameterError", "APPLY_DELAY_LATENCY_CYCLES"]
+
+#: Clocks from a new ``apply_delay_cycles`` input value to the apply-point logic using it.
+APPLY_DELAY_LATENCY_CYCLES = 1
 
 _U16_MAX = (1 << 16) - 1
 
@@ -30,13 +33,9 @@ class CommandPath(wiring.Component):
     lookahead : bool, default False
         True: the apply-point compares are made one clock early into flip-flops, from the
         inputs below, so no 32-bit compare sits in front of the ``active`` clock enable. The
-        outputs are then the same, clock for clock, as with False, given that
-        ``phase_zero``, ``phase_plus_one_cycles`` and the write inputs hold what their
-        descriptions say and that ``apply_delay_cycles`` does not change in a cycle with
-        ``commit`` or the cycle before (the register bank cannot do that: its accesses are
-        3 clocks apart, so a commit pulse comes at least 3 clocks after a write took effect).
-        Of ``phase_cycles`` only bit 0 is then used (bit 0 of ``phase_plus_one_cycles`` is its
-        inverse).
+        outputs are the same, clock for clock, as with False, given that ``phase_zero`` and
+        ``phase_plus_one_cycles`` hold what their descriptions say. Of ``phase_cycles`` only
+        bit 0 is then used (bit 0 of ``phase_plus_one_cycles`` is its inverse).
 
     Lookahead inputs (only with ``lookahead=True``)
     ------------------------------------------------
@@ -44,12 +43,11 @@ class CommandPath(wiring.Component):
         ``phase_cycles == 0``.
     phase_plus_one_cycles : In(32)
         ``phase_cycles + 1``.
-    apply_delay_write_lanes : In(4), apply_delay_write_data : In(32)
-        The value ``apply_delay_cycles`` holds in the next cycle, in parts: byte ``k`` is
-        byte ``k`` of ``apply_delay_write_data`` where bit ``k`` of the lanes is 1, else of
-        ``apply_delay_cycles`` (the register bank's ``*_write_lanes``/``*_write_data``). The
-        compares are made on both candidate bytes and the lanes select after, so the bus
-        decode and the compare run side by side (HX8K/UP5K Fmax).
+    apply_delay_next : In(32)
+        The value ``apply_delay_cycles`` holds in the next cycle (the register bank's
+        ``*_next`` port): its inverse is kept in flip-flops for the ``>=`` compare. (A
+        commit in cycle 1 of a simulation without reset is tested for lateness against an
+        undefined delay; the register bank cannot commit before cycle 2.)
 
     Inputs
     ------
@@ -74,6 +72,9 @@ class CommandPath(wiring.Component):
         with ``phase_cycles == d``, i.e. ``active`` changes in phase d + 1 of the period.
         A commit in a cycle with ``phase_cycles >= d`` is late: counted, and applied at the
         next period's apply point. d must be < the strobe period, else nothing is applied.
+        The d in force in a cycle is the input of the cycle before
+        (``APPLY_DELAY_LATENCY_CYCLES`` = 1), in both modes: the lookahead compares then take
+        it straight from the bank's flip-flops (UP5K Fmax).
 
     Outputs
     -------
@@ -102,8 +103,7 @@ class CommandPath(wiring.Component):
         self.lookahead = lookahead
         extra = {}
         if lookahead:
-            extra = {"phase_zero": In(1), "phase_plus_one_cycles": In(32),
-                     "apply_delay_write_lanes": In(4), "apply_delay_write_data": In(32)}
+            extra = {"phase_zero": In(1), "phase_plus_one_cycles": In(32), "apply_delay_next": In(32)}
         super().__init__(extra | {
             "wr_en": In(1),
             "wr_axis": In(range(n_axes)),
@@ -131,43 +131,46 @@ class CommandPath(wiring.Component):
                 m.d.sync += shadow[axis].eq(self.wr_data)
 
         if self.lookahead:
-            # Registered one clock early. Next cycle's phase is phase + 1 unless it returns to 0,
-            # which `phase_zero` then shows; at phase 0 neither compare can hold for d >= 1, and
-            # for d = 0 both only matter behind `immediate`.
+            # Registered one clock early, from this cycle's input: the d in force next cycle.
+            # Next cycle's phase is phase + 1 unless it returns to 0, which `phase_zero` then
+            # shows; at phase 0 neither compare can hold for d >= 1, and for d = 0 both only
+            # matter behind `immediate`.
             delay_is_zero = Signal()
             match_next = Signal()
             reached_next = Signal()
-            plus_one, stored = self.phase_plus_one_cycles, self.apply_delay_cycles
+            plus_one, d = self.phase_plus_one_cycles, self.apply_delay_cycles
             # bit 0 of phase + 1 is ~phase[0]: the inverse of a flip-flop that resets to 0, which
             # the compare LUTs absorb (plus_one[0] resets to 1, so iCE40 stores it inverted behind
-            # a LUT of its own); for the byte compares only, the >= below keeps plus_one
+            # a LUT of its own); the >= below keeps plus_one
             eq_plus_one = Cat(~self.phase_cycles[0], plus_one[1:])
-            written, lanes = self.apply_delay_write_data, self.apply_delay_write_lanes
-            zero_lanes, match_lanes = [], []
-            for k in range(4):  # compare both candidates per byte, select by the lane after
-                b = slice(8 * k, 8 * k + 8)
-                zero_lanes.append(kept(m, f"zero_lane{k}", Mux(lanes[k], kept_eq(m, f"zero_w{k}", written[b], 0),
-                                                               kept_eq(m, f"zero_s{k}", stored[b], 0))))
-                match_lanes.append(kept(m, f"match_lane{k}", Mux(lanes[k], kept_eq(m, f"match_w{k}", eq_plus_one[b], written[b]),
-                                                                 kept_eq(m, f"match_s{k}", eq_plus_one[b], stored[b]))))
-            # d is stable around a commit, the only user, so the current d is the next one. The
-            # 32-bit >= as two 16-bit halves side by side (two short carry chains, not one long).
+            # plus_one >= d from ~d in flip-flops of its own: the carry chains then start at
+            # flip-flops (no inverter LUT in front), and yosys does not merge the == below into
+            # the >='s adder (which would put two LUTs in front of the equality tree). The 32 bits
+            # as two 16-bit halves side by side (two short carry chains, not one long):
+            # hi > d_hi is the carry of hi + ~d_hi, lo >= d_lo that of lo + ~d_lo + 1.
+            # No reset (a reset-1 flip-flop is stored inverted on iCE40, a LUT behind it): loaded
+            # every clock, also during reset; only in cycle 0 of a simulation without reset does
+            # it not yet hold ~d, which matters to a commit in cycle 1 alone.
+            d_inv = Signal(32, reset_less=True)
+            m.d.sync += d_inv.eq(~self.apply_delay_next)
             hi, lo = slice(16, 32), slice(0, 16)
-            hi_gt = kept(m, "reached_hi_gt", plus_one[hi] > stored[hi])
-            hi_eq = kept_eq(m, "reached_hi_eq", plus_one[hi], stored[hi])
-            lo_ge = kept(m, "reached_lo_ge", plus_one[lo] >= stored[lo])
+            hi_gt = kept(m, "reached_hi_gt", (plus_one[hi] + d_inv[hi])[16])
+            hi_eq = kept_eq(m, "reached_hi_eq", plus_one[hi], ~d_inv[hi])
+            lo_ge = kept(m, "reached_lo_ge", (Cat(C(1, 1), plus_one[lo]) + Cat(C(1, 1), d_inv[lo]))[17])
             m.d.sync += [
-                delay_is_zero.eq(Cat(*zero_lanes).all()),
-                match_next.eq(Cat(*match_lanes).all()),
+                delay_is_zero.eq(kept_eq(m, "delay_zero", d, 0)),
+                match_next.eq(kept_eq(m, "match", eq_plus_one, d)),
                 reached_next.eq(hi_gt | (hi_eq & lo_ge)),
             ]
             immediate = delay_is_zero
             at_apply_point = ~self.phase_zero & match_next
             past_apply_point = ~self.phase_zero & reached_next
         else:
-            immediate = self.apply_delay_cycles == 0
-            at_apply_point = self.phase_cycles == self.apply_delay_cycles
-            past_apply_point = self.phase_cycles >= self.apply_delay_cycles
+            d = Signal(32)  # the d in force: the input of the cycle before
+            m.d.sync += d.eq(self.apply_delay_cycles)
+            immediate = d == 0
+            at_apply_point = self.phase_cycles == d
+            past_apply_point = self.phase_cycles >= d
         apply_now = self.commit_pending & (immediate | at_apply_point)
 
         m.d.sync += self.applied.eq(apply_now)

@@ -59,11 +59,13 @@ from __future__ import annotations
 from bisect import bisect_left
 from dataclasses import dataclass
 
+from deltaservo.hdl.command import APPLY_DELAY_LATENCY_CYCLES
 from deltaservo.hdl.dac import HALF_PERIODS_PER_FRAME, PU_REF_BIT, REG_DAC, frame_word
 from deltaservo.hdl.dac import ADDR_ALL, RANGE_BIPOLAR_10V, REG_POWER, REG_RANGE
 from deltaservo.hdl.formats import COMMAND_BITS, COMMAND_FRAC_BITS
 from deltaservo.hdl.pwm import MUL_CYCLES_PER_CHANNEL
 from deltaservo.hdl.quadrature import FILTER_COPY_CYCLES, SETTLE_CYCLES
+from deltaservo.hdl.safety import WATCHDOG_STROBES_LATENCY_CYCLES
 from deltaservo.hdl.regmap import (BUS_ACCESS_CYCLES, DEFAULT_CLK_HZ, DEFAULT_PWM_FREQUENCY_HZ,
                                    DEFAULT_SAMPLE_RATE_HZ, UNMAPPED_READ_VALUE, WRITE_EFFECT_CYCLES,
                                    Access, build_register_map)
@@ -501,8 +503,10 @@ class ServoCoreModel:
         # RW registers the cores read (mirrors of self._rw)
         self._enable = reset("CONTROL") & self._m_enable
         self._period = reset("SAMPLE_PERIOD_CYCLES")
-        self._apply_delay = reset("APPLY_DELAY_CYCLES")
-        self._wd_n = reset("WATCHDOG_STROBES")
+        self._apply_delay = reset("APPLY_DELAY_CYCLES")  # the one in force
+        self._apply_delay_new = None  # (cycle it comes into force, value) after a write
+        self._wd_n = reset("WATCHDOG_STROBES")  # the one in force
+        self._wd_n_new = None  # (cycle it comes into force, value) after a write
         self._sclk_div = reset("DAC_SCLK_DIV")
         self._pwm_top = reset("PWM_TOP_CYCLES")
         self._cmd_reg = [[0, 0, 0] for _ in range(n)]  # (value before, value from, from cycle)
@@ -679,9 +683,9 @@ class ServoCoreModel:
         elif name == "SAMPLE_PERIOD_CYCLES":
             self._period = value
         elif name == "APPLY_DELAY_CYCLES":
-            self._apply_delay = value
+            self._apply_delay_new = (t + APPLY_DELAY_LATENCY_CYCLES, value)
         elif name == "WATCHDOG_STROBES":
-            self._wd_n = value
+            self._wd_n_new = (t + WATCHDOG_STROBES_LATENCY_CYCLES, value)
         elif name == "DAC_SCLK_DIV":
             self._sclk_div = value
         elif name == "PWM_TOP_CYCLES":
@@ -812,7 +816,7 @@ class ServoCoreModel:
 
     def _next_event(self):
         t = self.t
-        if self._trig_at == t or self._applied:
+        if self._trig_at == t or self._applied or self._apply_delay_new or self._wd_n_new:
             return t
         ph = self._ph
         if self._enable:
@@ -990,7 +994,12 @@ class ServoCoreModel:
                 self._dac_owed[j] = 1
 
         self._ph = ph_n
-        self.t = t + 1
+        self.t = t = t + 1
+        # limits written to the bank come into force a clock after they read back
+        if self._apply_delay_new and t >= self._apply_delay_new[0]:
+            self._apply_delay, self._apply_delay_new = self._apply_delay_new[1], None
+        if self._wd_n_new and t >= self._wd_n_new[0]:
+            self._wd_n, self._wd_n_new = self._wd_n_new[1], None
         self._update_estop()
         self._log_safe()
 

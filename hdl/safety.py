@@ -1,14 +1,15 @@
 """Safety monitor: command watchdog on the sample strobe, e-stop input, sticky fault records."""
 
-from amaranth import Module, Signal
+from amaranth import C, Cat, Module, Signal
 from amaranth.lib import wiring
 from amaranth.lib.cdc import FFSynchronizer
 from amaranth.lib.wiring import In, Out
 
-from deltaservo.hdl.kept import kept
+from deltaservo.hdl.kept import kept, kept_eq
 from deltaservo.hdl.regmap import DEFAULT_WATCHDOG_STROBES
 
-__all__ = ["SafetyMonitor", "SafetyParameterError", "ESTOP_RESPONSE_CYCLES", "WATCHDOG_RESPONSE_CYCLES"]
+__all__ = ["SafetyMonitor", "SafetyParameterError", "ESTOP_RESPONSE_CYCLES", "WATCHDOG_RESPONSE_CYCLES",
+           "WATCHDOG_STROBES_LATENCY_CYCLES"]
 
 #: Cycles from the cycle in which ``estop_n`` reads 0 (set before the clock edge) to the first
 #: cycle with ``safe`` = 1: the 2-FF synchroniser. An asynchronous fall adds < 1 clock of phase.
@@ -17,6 +18,10 @@ ESTOP_RESPONSE_CYCLES = 2
 #: Cycles from the strobe that ends the N-th period without an applied commit to the first
 #: cycle with ``safe`` = 1.
 WATCHDOG_RESPONSE_CYCLES = 1
+
+#: Clocks from a new ``watchdog_strobes`` input value to the watchdog using it (the compare then
+#: starts at flip-flops, UP5K Fmax).
+WATCHDOG_STROBES_LATENCY_CYCLES = 1
 
 _U16_MAX = (1 << 16) - 1
 
@@ -42,7 +47,8 @@ class SafetyMonitor(wiring.Component):
         ``applied`` pulse; an ``applied`` in the strobe cycle counts for the period that the
         strobe ends. Reset and a disabled watchdog count as an applied commit, so the period
         in which the watchdog is switched on (or reset ends) is never counted as empty.
-        0 = watchdog off. Trip latency: ``safe`` is 1 in the cycle after that N-th strobe
+        0 = watchdog off. The N in force in a cycle is the input of the cycle before
+        (``WATCHDOG_STROBES_LATENCY_CYCLES`` = 1; in cycle 0 ``watchdog_strobes_init``). Trip latency: ``safe`` is 1 in the cycle after that N-th strobe
         (``WATCHDOG_RESPONSE_CYCLES``), ``fault_watchdog`` the cycle after that.
     estop_n : In(1)
         Raw asynchronous e-stop pin, active low, 2-FF synchronised (synchroniser init 1,
@@ -71,12 +77,11 @@ class SafetyMonitor(wiring.Component):
     ----------
     lookahead : bool, default False
         True: the watchdog compare ``missed >= N`` is made one clock early into a flip-flop,
-        from ``watchdog_strobes_next: In(16)`` (the value ``watchdog_strobes`` holds in the
-        next cycle, e.g. the register bank's lookahead port). The outputs are the same, clock
-        for clock, as with False when that input is what it says.
+        also from ``watchdog_strobes_next: In(16)`` (the value ``watchdog_strobes`` holds in
+        the next cycle, e.g. the register bank's lookahead port). The outputs are the same,
+        clock for clock, as with False when that input is what it says.
     watchdog_strobes_init : int 0..65535, default the map's WATCHDOG_STROBES reset
-        With ``lookahead``: the value ``watchdog_strobes`` holds in cycle 0 (the bank's reset
-        value), for the flip-flop that mirrors ``watchdog_strobes != 0``.
+        The N in force in cycle 0 (the bank's reset value).
     """
 
     def __init__(self, *, lookahead=False, watchdog_strobes_init=DEFAULT_WATCHDOG_STROBES):
@@ -112,26 +117,33 @@ class SafetyMonitor(wiring.Component):
         # the firmware.
         missed = Signal(16)
         fed = Signal(init=1)
+        # The N in force is the input of the cycle before (WATCHDOG_STROBES_LATENCY_CYCLES).
         if self.lookahead:
-            # watchdog_strobes != 0 as a flip-flop, from the next value (no 16-bit OR in front of
-            # the counter's enables)
+            # N != 0 as a flip-flop, from this cycle's input (no 16-bit OR in front of the
+            # counter's enables)
             wd_on = Signal(init=int(self._wd_init != 0))
-            wd_on_next = kept(m, "wd_on_next", self.watchdog_strobes_next != 0)
+            wd_on_next = kept(m, "wd_on_next", self.watchdog_strobes != 0)
             m.d.sync += wd_on.eq(wd_on_next)
-        else:
-            wd_on = self.watchdog_strobes != 0
-
-        if self.lookahead:
-            missed_plus_one = Signal(17, init=1)  # missed + 1, kept by the same three cases below
-            at_max = missed_plus_one[16]          # missed == 65535, from a flip-flop
-            # reset 0 is exact: missed resets to 0 and 0 >= N only for N = 0 (watchdog off).
-            # missed_next is 0, missed or missed + 1: compare the next N against missed and
-            # against a register copy of missed + 1 side by side and select in the same three
-            # cases, so that neither the incrementer nor the selection sits in front of a
-            # compare's carry chain.
-            n_next = self.watchdog_strobes_next
+            # -N of the next cycle in flip-flops of its own (no reset: loaded every clock; in
+            # cycle 0 the compare below cannot matter, missed_next is 0 there), so the >= carry
+            # chains start at flip-flops with no LUT in front: for N >= 1, x >= N is the carry
+            # of x + (-N), x + 1 >= N that of x + (-N) + 1 (N = 0 is masked by wd_on_next).
+            n_neg = Signal(16, reset_less=True)
+            m.d.sync += n_neg.eq(-self.watchdog_strobes_next)
+            at_max = Signal()  # missed == 65535, kept by the three cases below
+            # missed_next is 0, missed or missed + 1: both compares side by side, selected in
+            # the same three cases, so neither the incrementer nor the selection sits in front
+            # of a carry chain.
             ge_next = Signal()
+
+            def at_least_next_n(x, plus_one):
+                if plus_one:
+                    return (Cat(C(1, 1), x) + Cat(C(1, 1), n_neg))[17]
+                return (x + n_neg)[16]
         else:
+            n_eff = Signal(16, init=self._wd_init)
+            m.d.sync += n_eff.eq(self.watchdog_strobes)
+            wd_on = n_eff != 0
             at_max = missed == _U16_MAX
         missed_next = Signal(16)
         m.d.comb += missed_next.eq(missed)
@@ -139,15 +151,15 @@ class SafetyMonitor(wiring.Component):
             m.d.comb += missed_next.eq(0)
             if self.lookahead:
                 m.d.comb += ge_next.eq(0)
-                m.d.sync += missed_plus_one.eq(1)
+                m.d.sync += at_max.eq(0)
         with m.Elif(self.strobe & ~fed & ~at_max):
             m.d.comb += missed_next.eq(missed + 1)
             if self.lookahead:
-                m.d.comb += ge_next.eq(missed_plus_one >= n_next)
-                m.d.sync += missed_plus_one.eq(missed_plus_one + 1)
+                m.d.comb += ge_next.eq(at_least_next_n(missed, True))
+                m.d.sync += at_max.eq(kept_eq(m, "missed_almost_max", missed, _U16_MAX - 1))
         with m.Else():
             if self.lookahead:
-                m.d.comb += ge_next.eq(missed >= n_next)
+                m.d.comb += ge_next.eq(at_least_next_n(missed, False))
         m.d.sync += missed.eq(missed_next)
 
         with m.If(~wd_on):
@@ -161,7 +173,7 @@ class SafetyMonitor(wiring.Component):
             wd_cause = Signal()
             m.d.sync += wd_cause.eq(wd_on_next & ge_next)
         else:
-            wd_cause = wd_on & (missed >= self.watchdog_strobes)
+            wd_cause = wd_on & (missed >= n_eff)
         estop_cause = ~estop_n_sync
 
         any_fault = self.fault_watchdog | self.fault_estop

@@ -140,8 +140,7 @@ class ServoCore(wiring.Component):
             cmd.apply_delay_cycles.eq(bank.apply_delay_cycles),
             cmd.phase_zero.eq(tb.phase_zero),
             cmd.phase_plus_one_cycles.eq(tb.phase_plus_one_cycles),
-            cmd.apply_delay_write_lanes.eq(bank.apply_delay_cycles_write_lanes),
-            cmd.apply_delay_write_data.eq(bank.apply_delay_cycles_write_data),
+            cmd.apply_delay_next.eq(bank.apply_delay_cycles_next),
         ]
 
         m.d.comb += [

@@ -5,7 +5,7 @@ import random
 import pytest
 from amaranth.sim import Simulator
 
-from deltaservo.hdl.command import CommandPath, CommandPathParameterError
+from deltaservo.hdl.command import APPLY_DELAY_LATENCY_CYCLES, CommandPath, CommandPathParameterError
 from amaranth_trace import run_trace, sample
 
 SCALARS = ("applied", "applied_seq", "late_commit_count", "commit_pending")
@@ -42,13 +42,14 @@ class CommandModel:
         self.applied_seq = 0
         self.late = 0
         self.pending = 0
+        self.delay = 0  # the apply delay in force: last cycle's input
 
     def cycle(self, wr_en=0, wr_axis=0, wr_data=0, commit=0, seq=0, phase_cycles=0,
               apply_delay_cycles=0):
         out = {"applied": self.applied, "applied_seq": self.applied_seq,
                "late_commit_count": self.late, "commit_pending": self.pending,
                "active": list(self.active)}
-        delay = apply_delay_cycles
+        delay, self.delay = self.delay, apply_delay_cycles
         apply_now = self.pending and (delay == 0 or phase_cycles == delay)
         self.applied = int(apply_now)
         if apply_now:
@@ -253,9 +254,45 @@ def test_late_commit_count_saturates_at_65535():
     sim.run()
 
 
+@pytest.mark.parametrize("lookahead", [False, True])
+@pytest.mark.parametrize("change_cycle, first_change", [(4, 6), (5, 26)])
+def test_a_new_apply_delay_is_in_force_one_clock_after_it_is_presented(lookahead, change_cycle, first_change):
+    # Period 20, commit in cycle 1, delay 8 until `change_cycle`, then 5: presented in cycle 4 it
+    # governs phase 5 (cycle 5); presented in cycle 5 it comes too late for phase 5 and 8 no longer
+    # holds, so the set waits for phase 5 of the next period (APPLY_DELAY_LATENCY_CYCLES = 1).
+    assert APPLY_DELAY_LATENCY_CYCLES == 1
+    period = 20
+    dut = CommandPath(1, lookahead=lookahead)
+    changes = []
+
+    async def testbench(ctx):
+        ctx.set(dut.wr_data, 77)
+        ctx.set(dut.wr_en, 1)
+        for cycle in range(2 * period + 10):
+            phase = cycle % period
+            ctx.set(dut.phase_cycles, phase)
+            ctx.set(dut.seq, -(-cycle // period))
+            if lookahead:
+                ctx.set(dut.phase_zero, int(phase == 0))
+                ctx.set(dut.phase_plus_one_cycles, phase + 1)
+                ctx.set(dut.apply_delay_next, 8 if cycle + 1 < change_cycle else 5)
+            ctx.set(dut.apply_delay_cycles, 8 if cycle < change_cycle else 5)
+            ctx.set(dut.commit, int(cycle == 1))
+            if ctx.get(dut.applied):
+                changes.append(cycle)
+            await ctx.tick()
+            ctx.set(dut.wr_en, 0)
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-6)
+    sim.add_testbench(testbench)
+    sim.run()
+    assert changes == [first_change]
+
+
 def test_lookahead_mode_matches_the_model_clock_for_clock_with_delay_changes_and_phase_resets():
-    # A timebase-like phase (enable gaps, periods changing at strobes) and delays written at
-    # random, never in a commit cycle or the one before (the register bank cannot do that).
+    # A timebase-like phase (enable gaps, periods changing at strobes) and delays changed at
+    # random, commit cycles and the ones around them included.
     rng = random.Random(3)
     n_axes, n_cycles = 2, 3000
     delays = [0]
@@ -264,7 +301,7 @@ def test_lookahead_mode_matches_the_model_clock_for_clock_with_delay_changes_and
     inputs, phase, last, seq = [], 0, 1, 0
     for cycle in range(n_cycles):
         enable = rng.random() < 0.95
-        commit = int(rng.random() < 0.08 and delays[cycle] == delays[cycle - 1] == delays[max(cycle - 2, 0)])
+        commit = int(rng.random() < 0.08 and cycle != 1)  # cycle 1: see apply_delay_next
         inputs.append({"wr_en": int(rng.random() < 0.5), "wr_axis": rng.randrange(2),
                        "wr_data": rng.randrange(-2**15, 2**15), "commit": commit, "seq": seq,
                        "phase_cycles": phase, "apply_delay_cycles": delays[cycle]})
@@ -272,21 +309,8 @@ def test_lookahead_mode_matches_the_model_clock_for_clock_with_delay_changes_and
         if strobe:
             last, seq = rng.choice([2, 3, 6, 10, 14]) - 1, seq + 1
         phase = 0 if not enable or phase == last else phase + 1
-    extra = []
-    for c, e in enumerate(inputs):
-        # the next delay in parts: changed bytes always written, others now and then (same byte
-        # or not written), unwritten bytes of the data random
-        now, nxt = delays[c], delays[c + 1]
-        lanes = data = 0
-        for k in range(4):
-            same = (now >> 8 * k & 0xFF) == (nxt >> 8 * k & 0xFF)
-            if not same or rng.random() < 0.3:
-                lanes |= 1 << k
-                data |= (nxt >> 8 * k & 0xFF) << 8 * k
-            else:
-                data |= rng.randrange(256) << 8 * k
-        extra.append({"phase_zero": int(e["phase_cycles"] == 0), "phase_plus_one_cycles": e["phase_cycles"] + 1,
-                      "apply_delay_write_lanes": lanes, "apply_delay_write_data": data})
+    extra = [{"phase_zero": int(e["phase_cycles"] == 0), "phase_plus_one_cycles": e["phase_cycles"] + 1,
+              "apply_delay_next": delays[c + 1]} for c, e in enumerate(inputs)]
 
     dut = CommandPath(n_axes, lookahead=True)
     trace = []

@@ -14,6 +14,7 @@ from amaranth.sim import Simulator
 from deltaservo.hdl.model import ServoCoreModel
 from deltaservo.hdl.quadrature import FILTER_COPY_CYCLES
 from deltaservo.hdl.regmap import BUS_ACCESS_CYCLES, WRITE_EFFECT_CYCLES, Access
+from deltaservo.hdl.safety import WATCHDOG_STROBES_LATENCY_CYCLES
 from deltaservo.hdl.top import ServoCore
 
 CLK_PERIOD_S = 20e-9
@@ -385,6 +386,45 @@ def test_other_builds_two_dacs_or_pwm_only_match_under_random_stimulus(n_axes, o
     core, model = ServoCore(n_axes=n_axes, output=output), ServoCoreModel(n_axes=n_axes, output=output)
     st = random_stimulus(core, seed, 5000, period=450)
     compare(core, model, st, 5000)
+
+
+def test_a_new_apply_delay_is_in_force_one_clock_after_it_reads_back():
+    """A commit is pending when APPLY_DELAY_CYCLES drops from 150 to 60, the register holding 60
+    from phase 59 (lead 1) or phase 60 (lead 0) of the period: the core uses a new delay from
+    APPLY_DELAY_LATENCY_CYCLES = 1 clock later, so with lead 0 phase 60 is missed and the set is
+    applied one period later. The model must follow clock for clock."""
+    applied_seq = {}
+    for lead in (1, 0):
+        core, model = ServoCore(n_axes=3), ServoCoreModel(n_axes=3)
+        st = Stimulus(core.regmap)
+        c = st.write(1, "SAMPLE_PERIOD_CYCLES", 200)
+        c = st.write(c, "APPLY_DELAY_CYCLES", 150)
+        c = st.write(c, "WATCHDOG_STROBES", 0)
+        w = st.write(c, "CONTROL", 1)
+        strobe = w + WRITE_EFFECT_CYCLES + 200  # the second strobe
+        st.pulse(strobe + 10, "commit")
+        st.write(strobe + 60 - lead - WRITE_EFFECT_CYCLES, "APPLY_DELAY_CYCLES", 60)
+        st.read(strobe + 400, "APPLIED_SEQ")
+        reads, _ = compare(core, model, st, strobe + 500)
+        applied_seq[lead] = reads[-1][2]
+    assert applied_seq[0] == applied_seq[1] + 1
+
+
+def test_a_lowered_watchdog_limit_trips_one_clock_after_it_reads_back():
+    """No commit ever: 5 empty periods have ended when WATCHDOG_STROBES drops from 50 to 3. The
+    register holds 3 from write + WRITE_EFFECT_CYCLES, the watchdog uses it
+    WATCHDOG_STROBES_LATENCY_CYCLES later, and drive_enable (combinational from safe) falls
+    in that cycle. The model must follow clock for clock."""
+    core, model = ServoCore(n_axes=3), ServoCoreModel(n_axes=3)
+    st = Stimulus(core.regmap)
+    c = st.write(1, "SAMPLE_PERIOD_CYCLES", 100)
+    c = st.write(c, "WATCHDOG_STROBES", 50)
+    w = st.write(c, "CONTROL", 1)
+    lowered = w + 650
+    st.write(lowered, "WATCHDOG_STROBES", 3)
+    compare(core, model, st, lowered + 100)
+    assert model.drive_enable_changes == [
+        (0, 1), (lowered + WRITE_EFFECT_CYCLES + WATCHDOG_STROBES_LATENCY_CYCLES, 0)]
 
 
 def test_index_rise_in_the_arm_pulse_clock_is_not_latched_but_one_clock_later_is():

@@ -5,8 +5,10 @@ import random
 import pytest
 from amaranth.sim import Simulator
 
-from deltaservo.hdl.safety import ESTOP_RESPONSE_CYCLES, WATCHDOG_RESPONSE_CYCLES, SafetyMonitor
+from deltaservo.hdl.safety import (ESTOP_RESPONSE_CYCLES, WATCHDOG_RESPONSE_CYCLES, WATCHDOG_STROBES_LATENCY_CYCLES,
+                                   SafetyMonitor)
 from amaranth_trace import run_trace, sample
+from deltaservo.hdl.regmap import DEFAULT_WATCHDOG_STROBES
 
 OUTPUTS = ("safe", "drive_enable", "fault_watchdog", "fault_estop", "fault_seq")
 PERIOD = 10  # strobes at cycles 0, 10, 20, ...
@@ -33,7 +35,8 @@ def first(trace, name, value=1, start=0):
 class SafetyModel:
     """Cycle model of the documented contract."""
 
-    def __init__(self):
+    def __init__(self, watchdog_strobes_init=DEFAULT_WATCHDOG_STROBES):
+        self.n = watchdog_strobes_init  # the N in force: last cycle's input
         self.sync = [1, 1]
         self.missed = 0
         self.fed = 1
@@ -42,6 +45,7 @@ class SafetyModel:
         self.fault_seq = 0
 
     def cycle(self, strobe, applied, seq, watchdog_strobes, estop_n, clear):
+        watchdog_strobes, self.n = self.n, watchdog_strobes
         wd_cause = watchdog_strobes != 0 and self.missed >= watchdog_strobes
         estop_cause = not self.sync[1]
         safe = int(bool(self.fault_watchdog or self.fault_estop or wd_cause or estop_cause))
@@ -94,10 +98,12 @@ def test_disabled_watchdog_never_trips_and_enabling_it_starts_counting_afresh():
     assert first(trace, "safe") == 130 + WATCHDOG_RESPONSE_CYCLES
 
 
-def test_lowering_watchdog_strobes_below_the_missed_count_trips_at_once():
+def test_lowering_watchdog_strobes_below_the_missed_count_trips_once_the_new_value_is_in_force():
     trace = run_cycles(lambda c: {"watchdog_strobes": 50 if c < 43 else 3}, 50)
-    # Empty periods ended by the strobes at 10, 20, 30, 40: 4 >= 3 from cycle 43 on.
-    assert first(trace, "safe") == 43
+    # Empty periods ended by the strobes at 10, 20, 30, 40: 4 >= 3 once 3 is in force, one
+    # clock after it is presented.
+    assert WATCHDOG_STROBES_LATENCY_CYCLES == 1
+    assert first(trace, "safe") == 43 + WATCHDOG_STROBES_LATENCY_CYCLES
 
 
 @pytest.mark.parametrize("fall_cycle", [37, 40, 41])
@@ -182,12 +188,15 @@ def test_random_stimulus_matches_the_cycle_model():
         assert rises >= 3, name
 
 
-def test_missed_period_count_saturates_so_a_long_outage_never_releases_the_watchdog():
-    dut = SafetyMonitor()
+@pytest.mark.parametrize("lookahead", [False, True])
+def test_missed_period_count_saturates_so_a_long_outage_never_releases_the_watchdog(lookahead):
+    dut = SafetyMonitor(lookahead=lookahead, watchdog_strobes_init=0xFFFF)
 
     async def testbench(ctx):
         ctx.set(dut.estop_n, 1)
         ctx.set(dut.watchdog_strobes, 0xFFFF)
+        if lookahead:
+            ctx.set(dut.watchdog_strobes_next, 0xFFFF)
         ctx.set(dut.strobe, 1)  # a strobe every clock: the fastest way to 2**16 empty periods
         await ctx.tick().repeat(0xFFFF + 2)  # first strobe ends the fed reset period
         assert ctx.get(dut.fault_watchdog) == 1
@@ -232,7 +241,7 @@ def test_lookahead_mode_matches_the_cycle_model_with_watchdog_strobes_changing_a
     sim.add_clock(1e-6)
     sim.add_testbench(testbench)
     sim.run()
-    model = SafetyModel()
+    model = SafetyModel(limits[0])
     assert trace == [model.cycle(**entry) for entry in inputs]
     rises = sum(1 for a, b in zip(trace, trace[1:]) if b["fault_watchdog"] and not a["fault_watchdog"])
     assert rises >= 3
