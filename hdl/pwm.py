@@ -188,24 +188,31 @@ class CenterAlignedPwm(wiring.Component):
                      step_down.eq(Mux(boundary, ~reload_one, ~turn & ~down & ~r_is_two))]
 
         # c = floor(|d|·top / 2**15), LSB-first shift-add. A negative d is fed as ~d = |d| - 1
-        # with the accumulator preset to top, so no negation adder is needed.
+        # with the accumulator preset to top, so no negation adder is needed. The addend (top or
+        # 0, by the multiplier bit shifted out next) and the step flags are registered one step
+        # ahead, so the accumulator's carry chain starts at flip-flops and only one LUT follows
+        # it (UP5K Fmax).
         top_zero = self.top_cycles == 0
+        addend = Signal(16)
+        at_load = Signal()    # step == 0: load the next channel's operands
+        last_step = Signal()  # step == w: the product is complete
         with m.If(turn & ~mul_busy & ~ready):
             m.d.sync += [snap_duty.eq(self.duty), snap_top.eq(self.top_cycles | top_zero),
                          snap_top_one.eq(self.top_cycles[1:] == 0),
-                         snap_off.eq(top_zero), mul_busy.eq(1), ch.eq(0), step.eq(0)]
+                         snap_off.eq(top_zero), mul_busy.eq(1), ch.eq(0), step.eq(0), at_load.eq(1)]
         with m.Elif(mul_busy):
-            with m.If(step == 0):
+            with m.If(at_load):
                 d = snap_duty.as_value().word_select(ch, w)
                 neg = d[w - 1]
-                m.d.sync += [a.eq(d ^ Mux(neg, (1 << w) - 1, 0)),
-                             acc.eq(Mux(neg, snap_top, 0)), step.eq(1)]
-                m.d.sync += next_neg.eq(neg)
+                a_first = d ^ Mux(neg, (1 << w) - 1, 0)
+                m.d.sync += [a.eq(a_first), acc.eq(Mux(neg, snap_top, 0)),
+                             addend.eq(Mux(a_first[0], snap_top, 0)), step.eq(1), at_load.eq(0),
+                             last_step.eq(w == 1), next_neg.eq(neg)]
             with m.Else():
                 total = Signal(17)
-                m.d.comb += total.eq(acc + Mux(a[0], snap_top, 0))
-                m.d.sync += [acc.eq(total[1:]), a.eq(a >> 1)]
-                with m.If(step == w):
+                m.d.comb += total.eq(acc + addend)
+                m.d.sync += [acc.eq(total[1:]), a.eq(a >> 1), addend.eq(Mux(a[1], snap_top, 0))]
+                with m.If(last_step):
                     # results enter at the top and shift down: channel 0 ends at index 0, no demux
                     m.d.sync += [next_c.as_value().eq(Cat(next_c.as_value()[16:], total[:16])),
                                  next_sign.eq(Cat(next_sign[1:], next_neg))]
@@ -213,9 +220,9 @@ class CenterAlignedPwm(wiring.Component):
                         m.d.sync += [mul_busy.eq(0), ready.eq(1), reload_r.eq(snap_top),
                                      reload_m1.eq(snap_top - 1), reload_one.eq(snap_top_one)]
                     with m.Else():
-                        m.d.sync += [ch.eq(ch + 1), step.eq(0)]
+                        m.d.sync += [ch.eq(ch + 1), step.eq(0), at_load.eq(1)]
                 with m.Else():
-                    m.d.sync += step.eq(step + 1)
+                    m.d.sync += [step.eq(step + 1), last_step.eq(kept_eq(m, "step_before_last", step, w - 1))]
 
         # --- outputs ---
         blocked = Signal(init=1)

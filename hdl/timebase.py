@@ -82,7 +82,10 @@ class SampleTimebase(wiring.Component):
         # the strobe (phase 1 is the last one for periods 0, 1 and 2), `wrap_long` for the others
         # (`last_phase` then holds the new period - 1 and is >= 2).
         wrap_short = Signal()
-        wrap_long = Signal()
+        # No domain reset: the clear below is then its flip-flop's only (synchronous) reset, one
+        # LUT of flip-flops on the reset pin, instead of being merged into the compare's LUTs
+        # (UP5K Fmax). Reset forces at_zero to 1, which clears it, so it leaves reset at 0.
+        wrap_long = Signal(reset_less=True)
         wrap = wrap_short | wrap_long
         short = (self.period_cycles[2:] == 0) & ~self.period_cycles[:2].all()  # 0, 1 or 2
 
