@@ -172,20 +172,31 @@ class RegisterBank(wiring.Component):
                 lo_of[lo] = kept(m, f"adr_lo_{lo}", bus.adr[:bb] == lo)
             return hi_of[hi] & lo_of[lo]
 
+        def in_set(name, addresses):
+            """The address is one of ``addresses``: per block, a kept net of the low address bits
+            (one LUT) ANDed with the block's decode, ORed over the blocks: 3 LUT levels however
+            many addresses (an OR of per-address decodes is chained 6 deep by ABC)."""
+            by_hi = {}
+            for address in addresses:
+                by_hi.setdefault(address >> bb, set()).add(address & ((1 << bb) - 1))
+            terms = []
+            for hi, los in sorted(by_hi.items()):
+                if hi not in hi_of:
+                    hi_of[hi] = kept(m, f"adr_hi_{hi}", bus.adr[bb:] == hi)
+                low = kept(m, f"{name}_lo_{hi}", Cat(*[bus.adr[:bb] == lo for lo in sorted(los)]).any())
+                terms.append(hi_of[hi] & low)
+            return kept(m, name, Cat(*terms).any())
+
         hit = {}  # address -> stage flip-flop: a write to it is in clock n + 1
-        ro_hits, mapped = [], []
         for placed in rm.registers:
-            sel_here = decoded(placed.address)
-            mapped.append(sel_here)
-            if placed.register.access is Access.RO:
-                ro_hits.append(sel_here)
-            else:
+            if placed.register.access is not Access.RO:
                 h = hit[placed.address] = Signal(name=f"{placed.label.lower()}_whit")
-                m.d.sync += h.eq(wr & sel_here)
+                m.d.sync += h.eq(wr & decoded(placed.address))
         err = {"unmapped_read": Signal(), "unmapped_write": Signal(), "ro_write": Signal()}
-        is_mapped = kept(m, "adr_mapped", Cat(*mapped).any())
+        is_mapped = in_set("adr_mapped", [p.address for p in rm.registers])
+        is_ro = in_set("adr_ro", [p.address for p in rm.registers if p.register.access is Access.RO])
         m.d.sync += [
-            err["ro_write"].eq(wr & Cat(*ro_hits).any()),
+            err["ro_write"].eq(wr & is_ro),
             err["unmapped_write"].eq(wr & ~is_mapped),
             err["unmapped_read"].eq(rd & ~is_mapped),
         ]

@@ -64,7 +64,7 @@ from deltaservo.hdl.dac import HALF_PERIODS_PER_FRAME, PU_REF_BIT, REG_DAC, fram
 from deltaservo.hdl.dac import ADDR_ALL, RANGE_BIPOLAR_10V, REG_POWER, REG_RANGE
 from deltaservo.hdl.formats import COMMAND_BITS, COMMAND_FRAC_BITS
 from deltaservo.hdl.pwm import MUL_CYCLES_PER_CHANNEL
-from deltaservo.hdl.quadrature import FILTER_COPY_CYCLES, SETTLE_CYCLES
+from deltaservo.hdl.quadrature import FILTER_COPY_CYCLES, INDEX_LATCH_CYCLES, SETTLE_CYCLES
 from deltaservo.hdl.safety import WATCHDOG_STROBES_LATENCY_CYCLES
 from deltaservo.hdl.regmap import (BUS_ACCESS_CYCLES, DEFAULT_CLK_HZ, DEFAULT_PWM_FREQUENCY_HZ,
                                    DEFAULT_SAMPLE_RATE_HZ, UNMAPPED_READ_VALUE, WRITE_EFFECT_CYCLES,
@@ -141,7 +141,7 @@ class _Decoder:
     __slots__ = ("ev_c", "ev_l", "cum", "initial_levels", "dirty", "n_max", "last_change", "last_index", "raw_lv", "ptr",
                  "p", "L", "oa", "rs", "n", "f_from", "f_queue", "done_x", "last_raw", "position",
                  "direction", "illegal_count", "glitch_count", "illegal_flag", "glitch_flag",
-                 "armed", "latched", "index_position", "started", "v_last", "period",
+                 "armed", "latched", "index_position", "latch_at", "latch_position", "started", "v_last", "period",
                  "arm_block_u")
 
     def __init__(self, filter_cycles):
@@ -173,6 +173,7 @@ class _Decoder:
         self.illegal_flag = self.glitch_flag = 0
         self.armed = self.latched = 0
         self.index_position = 0
+        self.latch_at, self.latch_position = _INF, 0  # a pending index latch: first cycle it shows
         self.started = False
         self.v_last = 0
         self.period = 0
@@ -434,11 +435,21 @@ class _Decoder:
             self.started = True
             self.v_last = v
         if acc & 4 and not pre & 4 and x + 1 != self.arm_block_u and self.armed:
-            self.armed, self.latched = 0, 1
-            self.index_position = self.position
+            # disarmed from x + 2; the copy edge ends x + 2, so the latch shows from x + 3
+            self.armed = 0
+            self.latch_at, self.latch_position = x + 2 + INDEX_LATCH_CYCLES, self.position
+
+    def _latch(self, t, flag=True):
+        """Complete a pending index latch whose copy edge ended before cycle t."""
+        if self.latch_at <= t:
+            self.index_position = self.latch_position
+            self.latched |= flag
+            self.latch_at = _INF
 
     def arm(self, t):
         self.resolve(t - 1)
+        self._latch(t)
+        self._latch(t + 1, flag=False)  # its copy edge is the arm's: the arm wins over the flag
         self.armed, self.latched = 1, 0
         self.arm_block_u = t
 
@@ -451,6 +462,7 @@ class _Decoder:
         """(position, edge_period, edge_age, illegal, glitch, ill_flag, gl_flag, armed, latched,
         index_position, direction) as the decoder drives them in cycle t."""
         self.resolve(t - 1)
+        self._latch(t)
         age = min(t - self.v_last if self.started else t, _M32)
         return (self.position, self.period, age, self.illegal_count, self.glitch_count,
                 self.illegal_flag, self.glitch_flag, self.armed, self.latched,

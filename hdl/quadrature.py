@@ -8,12 +8,14 @@ from amaranth.lib.wiring import In, Out
 from deltaservo.hdl.formats import POSITION_BITS
 from deltaservo.hdl.kept import kept_eq
 
-__all__ = ["QuadratureDecoder", "FILTER_WIDTH", "SETTLE_CYCLES", "FILTER_COPY_CYCLES"]
+__all__ = ["QuadratureDecoder", "FILTER_WIDTH", "SETTLE_CYCLES", "FILTER_COPY_CYCLES", "INDEX_LATCH_CYCLES"]
 
 #: Width of the ``filter_cycles`` input (filter length 0..255 clocks).
 FILTER_WIDTH = 8
 #: Clocks from a new ``filter_cycles`` input value to the filter using it.
 FILTER_COPY_CYCLES = 2
+#: Clocks from ``index_armed`` falling (the accepted index edge) to ``index_latched`` rising.
+INDEX_LATCH_CYCLES = 1
 #: Clocks after reset during which the filtered levels follow the synchronised pins without counting.
 SETTLE_CYCLES = 3
 
@@ -70,10 +72,13 @@ class QuadratureDecoder(wiring.Component):
     index_armed : 1 bit, reset 0
         Set by ``index_arm``, cleared by the next accepted rising index edge.
     index_latched : 1 bit, sticky, reset 0
-        Set when that edge was latched; cleared by ``index_arm``.
+        Set when that edge was latched, one clock after ``index_armed`` falls
+        (``INDEX_LATCH_CYCLES``); cleared by ``index_arm`` (an arm in the clock before it would
+        rise keeps it 0).
     index_position : signed(position_width), counts, reset 0
-        ``position`` as it reads on the clock ``index_latched`` rises (a count edge accepted in the
-        same clock as the index edge is included).
+        ``position`` as it reads on the clock ``index_armed`` falls (a count edge accepted in
+        the same clock as the index edge is included); it loads in the same clock as
+        ``index_latched`` rises.
     edge_period_cycles : unsigned(timer_width), clocks, reset 0
         Clocks between the last two counted edges, 1 .. all ones (saturated). 0 = fewer than two
         edges since reset. Illegal transitions do not touch either timer.
@@ -226,18 +231,20 @@ class QuadratureDecoder(wiring.Component):
 
         # The position adder in two halves (iCE40 UP5K Fmax: no 32-bit carry chain): the lower
         # half adds the step, the upper one its carry or borrow, decided by two flip-flops that
-        # mirror "lower half all ones" and "lower half not zero" (kept by next-value rules).
+        # mirror "lower half all ones" and "lower half not zero" (kept by next-value rules). The
+        # upper half adds `down` in every bit (-1; `down` implies `step`) plus a carry-in that
+        # undoes it unless the lower half borrows, or that carries up: the wide operand comes
+        # straight from a flip-flop, and the one LUT in front of the chain has a fan-out of 1.
         pw = self._position_width
         h = pw // 2
         lo = self.position[:h]
         lo_ones = Signal()                     # lo == all ones
         lo_nonzero = Signal()                  # lo != 0 (reset 0: position resets to 0)
-        carry = step & ~down & lo_ones         # up across the boundary
-        borrow = step & down & ~lo_nonzero     # down across it
+        hi_cin = Mux(down, lo_nonzero, step & lo_ones)
         position_next = Signal(signed(pw))
         m.d.comb += position_next.eq(Cat(
             (lo + Cat(step, down.replicate(h - 1)))[:h] if h > 1 else lo ^ step,
-            self.position[h:] + Cat(carry | borrow, borrow.replicate(pw - h - 1))))
+            (Cat(hi_cin, self.position[h:]) + Cat(C(1, 1), down.replicate(pw - h)))[1:pw - h + 1]))
         m.d.sync += self.position.eq(position_next)
         with m.If(step):
             lo_at_top_minus_one = kept_eq(m, "lo_top_minus_one", lo, (1 << h) - 2)  # +1 -> all ones
@@ -281,15 +288,21 @@ class QuadratureDecoder(wiring.Component):
                 lo_wraps.eq(~full_next & lo_max_next),
             ]
 
-        # Index latch on the accepted rising index edge.
+        # Index latch on the accepted rising index edge, in two clocks: the edge disarms and
+        # marks a capture, the next clock copies `position` (which then holds the count edge
+        # of the index clock) and raises `index_latched`; an arm in that clock still wins over
+        # the flag. So `index_position` loads from flip-flops, not from the position adder
+        # (iCE40 UP5K Fmax).
+        capture = Signal()
+        m.d.sync += capture.eq(0)
         with m.If(self.index_arm):
             m.d.sync += [self.index_armed.eq(1), self.index_latched.eq(0)]
         with m.Elif(self.index_armed & index_rise):
-            m.d.sync += [
-                self.index_armed.eq(0),
-                self.index_latched.eq(1),
-                self.index_position.eq(position_next),
-            ]
+            m.d.sync += [self.index_armed.eq(0), capture.eq(1)]
+        with m.If(capture):
+            m.d.sync += self.index_position.eq(self.position)
+            with m.If(~self.index_arm):
+                m.d.sync += self.index_latched.eq(1)
 
         # Saturating error counters; clear first, then add this clock's events.
         # Glitches are counted one clock after their rejection (the same clock as the decoded

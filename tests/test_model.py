@@ -12,7 +12,7 @@ import pytest
 from amaranth.sim import Simulator
 
 from deltaservo.hdl.model import ServoCoreModel
-from deltaservo.hdl.quadrature import FILTER_COPY_CYCLES
+from deltaservo.hdl.quadrature import FILTER_COPY_CYCLES, INDEX_LATCH_CYCLES
 from deltaservo.hdl.regmap import BUS_ACCESS_CYCLES, WRITE_EFFECT_CYCLES, Access
 from deltaservo.hdl.safety import WATCHDOG_STROBES_LATENCY_CYCLES
 from deltaservo.hdl.top import ServoCore
@@ -448,6 +448,30 @@ def test_index_rise_in_the_arm_pulse_clock_is_not_latched_but_one_clock_later_is
     f = core.regmap.definition("ENC_STATUS")
     latched = [(v & f.field("index_latched").mask) >> f.field("index_latched").lsb for _, _, v in reads]
     assert latched == [0, 0, 1]
+
+
+def test_a_strobe_between_disarm_and_latch_snapshots_neither_flag():
+    """Default filter 3: a raw index rise in cycle r disarms from r + 6 and shows index_latched
+    from r + 6 + INDEX_LATCH_CYCLES. Rises at s - 7, s - 6, s - 5 before a strobe in cycle s
+    (axes 0, 1, 2): the snapshot shows (armed, latched) = (0, 1), (0, 0), (1, 0)."""
+    core, model = ServoCore(n_axes=3), ServoCoreModel(n_axes=3)
+    st = Stimulus(core.regmap)
+    c = st.write(1, "SAMPLE_PERIOD_CYCLES", 300)
+    c = st.write(c, "WATCHDOG_STROBES", 0)
+    c = st.pulse(c, index_arm=0b111)
+    w = st.write(c, "CONTROL", 1)
+    strobe = w + WRITE_EFFECT_CYCLES + 300  # the second strobe
+    for axis in range(3):
+        st.encoder(strobe - 7 + axis, axis, 0, 0, 1)
+    c = strobe + 20
+    for axis in range(3):
+        c = st.read(c, "ENC_STATUS", axis) + 2
+    reads, _ = compare(core, model, st, c + 10)
+    f = core.regmap.definition("ENC_STATUS")
+    bits = [tuple((v & f.field(n).mask) >> f.field(n).lsb for n in ("index_armed", "index_latched"))
+            for _, _, v in reads]
+    assert INDEX_LATCH_CYCLES == 1
+    assert bits == [(0, 1), (0, 0), (1, 0)]
 
 
 def test_lowering_the_filter_accepts_a_pending_level_when_the_new_value_takes_effect():

@@ -7,7 +7,7 @@ import pytest
 from amaranth.hdl import Fragment
 from amaranth.sim import Simulator
 
-from deltaservo.hdl.quadrature import FILTER_COPY_CYCLES, SETTLE_CYCLES, QuadratureDecoder
+from deltaservo.hdl.quadrature import INDEX_LATCH_CYCLES, FILTER_COPY_CYCLES, SETTLE_CYCLES, QuadratureDecoder
 
 INPUTS = ("a", "b", "index", "filter_cycles", "index_arm", "clear")
 PULSES = ("index_arm", "clear")
@@ -41,6 +41,7 @@ class ReferenceDecoder:
         self.illegal_flag = self.glitch_flag = 0
         self.armed = self.latched = 0
         self.index_count = 0
+        self.capture = None           # count copied to index_position on the next clock
         self.last_edge_clock = 0      # clock at which the last counted edge was registered (or reset)
         self.edges = 0
         self.period = 0
@@ -87,11 +88,18 @@ class ReferenceDecoder:
         self.glitches = min(self.glitches + glitches, (1 << self.cw) - 1)
         self.illegal_flag |= illegal
         self.glitch_flag |= glitches > 0
+        # the accepted index edge disarms; the next clock copies the count and sets the flag,
+        # unless an arm comes in that clock (it still wins over the flag)
+        capture, self.capture = self.capture, None
+        if capture is not None:
+            self.index_count = capture
         if index_arm:
             self.armed, self.latched = 1, 0
-        elif self.armed and index_rise:
-            self.armed, self.latched = 0, 1
-            self.index_count = self.count
+        else:
+            if capture is not None:
+                self.latched = 1
+            if self.armed and index_rise:
+                self.armed, self.capture = 0, self.count
         return self.outputs()
 
     def outputs(self):
@@ -389,6 +397,21 @@ def test_index_edge_with_a_count_edge_in_the_same_clock_latches_the_new_position
     stimulus = START + hold(1, index_arm=1) + hold(6, a=1, index=1) + hold(4, a=1)
     got = check_against_reference(stimulus)
     assert got[-1]["index_position"] == 1 and got[-1]["index_latched"] == 1
+
+
+def test_index_latched_rises_one_clock_after_armed_falls_and_an_arm_in_between_keeps_it_low():
+    # got[c]: the outputs after the clock edge that ends row c of the stimulus
+    stimulus = START + hold(1, index_arm=1) + hold(3, a=1) + hold(9, a=1, index=1)
+    got = check_against_reference(stimulus)
+    fall = next(c for c in range(len(START) + 1, len(got)) if not got[c]["index_armed"])
+    rise = next(c for c in range(len(got)) if got[c]["index_latched"])
+    assert rise == fall + INDEX_LATCH_CYCLES == fall + 1
+    assert got[rise - 1]["index_position"] == 0 and got[rise]["index_position"] == 1
+    # an arm in row fall + 1 (its edge would raise the flag): armed again, flag low, position loaded
+    rearmed = [dict(row, index_arm=row["index_arm"] | (c == fall + 1)) for c, row in enumerate(stimulus)]
+    got = check_against_reference(rearmed)
+    assert not any(r["index_latched"] for r in got)
+    assert (got[-1]["index_armed"], got[-1]["index_position"]) == (1, 1)
 
 
 def test_index_glitch_shorter_than_filter_is_rejected_and_counted():
