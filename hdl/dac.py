@@ -188,6 +188,12 @@ class Ad5754Master(wiring.Component):
         h_last_rise = Signal()       # half == 47: the 24th rising edge, SYNC rises with it
         h_next = Signal()            # half == 49 and another frame follows
         h_seq_end = Signal()         # half == 49 of the sequence's last frame
+        # what the next step does to each pin, merged per pin (one flag instead of two in front of
+        # its clock enable): SDIN changes on a data rising edge or at a frame start, SCLK on every
+        # SCLK half or a frame start, SYNC at the 24th rising edge or a frame start
+        f_sdin = Signal()            # h_next | (h_data & h_odd)
+        f_sclk = Signal(init=1)      # h_next | h_sclk
+        f_sync = Signal()            # h_next | h_last_rise
 
         # the frame's word shifted out MSB first; DB23 (R/W̄) is 0 in every frame, so SDIN needs
         # only bits 22..0, loaded the clock after the frame begins
@@ -240,13 +246,18 @@ class Ad5754Master(wiring.Component):
         # --- position in the frame ---
         with m.If(begin):
             m.d.sync += [half.eq(0), h_odd.eq(0), h_data.eq(1), h_sclk.eq(1), h_last_rise.eq(0),
-                         h_next.eq(0), h_seq_end.eq(0)]
+                         h_next.eq(0), h_seq_end.eq(0), f_sdin.eq(0), f_sclk.eq(1), f_sync.eq(0)]
         with m.Elif(step):
             ending = half == HALF_PERIODS_PER_FRAME - 2
-            m.d.sync += [half.eq(half + 1), h_odd.eq(~h_odd), h_data.eq(half < 2 * FRAME_BITS - 2),
-                         h_sclk.eq(half < 2 * FRAME_BITS - 1),
-                         h_last_rise.eq(half == 2 * FRAME_BITS - 2),
-                         h_next.eq(ending & ~last_frame), h_seq_end.eq(ending & last_frame)]
+            next_next = ending & ~last_frame
+            data_next = half < 2 * FRAME_BITS - 2
+            sclk_next = half < 2 * FRAME_BITS - 1
+            last_rise_next = half == 2 * FRAME_BITS - 2
+            m.d.sync += [half.eq(half + 1), h_odd.eq(~h_odd), h_data.eq(data_next),
+                         h_sclk.eq(sclk_next), h_last_rise.eq(last_rise_next),
+                         h_next.eq(next_next), h_seq_end.eq(ending & last_frame),
+                         f_sdin.eq(next_next | (data_next & ~h_odd)), f_sclk.eq(next_next | sclk_next),
+                         f_sync.eq(next_next | last_rise_next)]
 
         # --- the frame's word ---
         held_code = hold.as_value().word_select(frame, DAC_CODE_BITS)
@@ -258,16 +269,15 @@ class Ad5754Master(wiring.Component):
         with m.Elif(shift):
             m.d.sync += sreg.eq(sreg << 1)
 
-        # --- pins ---
-        with m.If(begin):
-            m.d.sync += [self.sdin.eq(0), sync_n.eq(0), sclk.eq(1)]
-        with m.Elif(step & h_sclk):
+        # --- pins --- (a frame start is go, or a step with h_next)
+        restart = go | h_next
+        with m.If(go | (step & f_sclk)):
             # even half: falling edge (the DAC samples); odd: rising edge (the next bit); 47: SYNC
-            m.d.sync += sclk.eq(h_odd)
-        with m.If(step & h_last_rise):
-            m.d.sync += sync_n.eq(1)
-        with m.If(shift):
-            m.d.sync += self.sdin.eq(sreg[-1])
+            m.d.sync += sclk.eq(restart | h_odd)
+        with m.If(go | (step & f_sync)):
+            m.d.sync += sync_n.eq(~restart)
+        with m.If(go | (step & f_sdin)):
+            m.d.sync += self.sdin.eq(~restart & sreg[-1])
         with m.If(seq_end & ~init_seq):
             m.d.sync += self.ldac_n.eq(0)
         with m.Elif(s_ldac & tick):
