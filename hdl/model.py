@@ -26,7 +26,8 @@ Inputs
       *n* + ``WRITE_EFFECT_CYCLES``, a read returns the value the register held in cycle *n*
       (the bank acks it, with that data, after one wait state). A master must wait for the
       ack, so two requests are >= ``BUS_ACCESS_CYCLES`` cycles apart (both from
-      :mod:`deltaservo.hdl.regmap`).
+      :mod:`deltaservo.hdl.regmap`). APPLY_DELAY_CYCLES and WATCHDOG_STROBES act from one clock
+      after they read back (``APPLY_DELAY_LATENCY_CYCLES``, ``WATCHDOG_STROBES_LATENCY_CYCLES``).
       Addresses come from :attr:`ServoCoreModel.regmap` (:mod:`deltaservo.hdl.regmap`).
 
 Outputs (lists of records in cycle order, filled as the model advances)

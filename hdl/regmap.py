@@ -309,9 +309,11 @@ def _global_registers(n_axes, clk_hz, output, d):
         R("SAMPLE_PERIOD_CYCLES", A.RW, 32, "Strobe period in clocks (>= 2).",
           reset=d["SAMPLE_PERIOD_CYCLES"]),
         R("APPLY_DELAY_CYCLES", A.RW, 32,
-          "Apply point in clocks after the strobe; 0 = apply on the clock after commit."),
+          "Apply point in clocks after the strobe; 0 = apply on the clock after commit. "
+          "A new value is in force one clock after it reads back."),
         R("WATCHDOG_STROBES", A.RW, 16,
-          "Trip the watchdog after this many strobes without an applied commit; 0 = disabled.",
+          "Trip the watchdog after this many strobes without an applied commit; 0 = disabled. "
+          "A new value is in force one clock after it reads back.",
           reset=DEFAULT_WATCHDOG_STROBES),
         R("SEQ", A.RO, 32, "Number of the strobe that latched the snapshot registers.", snapshot=True),
         R("APPLIED_SEQ", A.RO, 32, "Strobe sequence number when the last commit was applied."),
