@@ -234,6 +234,36 @@ def test_write_to_read_only_register_is_ignored_and_flagged(regmap):
     _run(bank, tb)
 
 
+@pytest.mark.parametrize("n_axes, output", [(3, "both"), (5, "dac")])
+def test_every_address_raises_exactly_the_error_flag_the_map_implies(n_axes, output):
+    # Each address of the span on its own: a read, then a write (all byte lanes) of zero, each
+    # followed by a read of BUS_ERROR and its clear; the expected flag comes from the map alone.
+    regmap = build_register_map(n_axes=n_axes, output=output)
+    bank = RegisterBank(regmap)
+    be = regmap.definition("BUS_ERROR")
+    be_addr = regmap.address("BUS_ERROR")
+    placed = regmap.by_address()
+    mask = {name: be.field(name).mask for name in ("unmapped_read", "unmapped_write", "ro_write")}
+
+    async def tb(ctx):
+        for adr in range(1 << regmap.addr_width):
+            if adr == be_addr:
+                continue
+            p = placed.get(adr)
+            await wb_read(ctx, bank.bus, adr)
+            assert await wb_read(ctx, bank.bus, be_addr) == (0 if p else mask["unmapped_read"]), hex(adr)
+            await wb_write(ctx, bank.bus, be_addr, 0xFFFFFFFF)
+            if p is not None and p.register.access is Access.WO:
+                continue  # a write would pulse TRIGGER bits; its flag is the same as RW's (none)
+            await wb_write(ctx, bank.bus, adr, 0, 0xF)
+            want = (mask["unmapped_write"] if p is None
+                    else mask["ro_write"] if p.register.access is Access.RO else 0)
+            assert await wb_read(ctx, bank.bus, be_addr) == want, hex(adr)
+            await wb_write(ctx, bank.bus, be_addr, 0xFFFFFFFF)
+
+    _run(bank, tb)
+
+
 def test_wo_register_pulses_written_bits_for_one_clock_and_reads_zero(regmap):
     bank = RegisterBank(regmap)
     trig = regmap.definition("TRIGGER")
