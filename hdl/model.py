@@ -517,9 +517,8 @@ class ServoCoreModel:
         self._enable = reset("CONTROL") & self._m_enable
         self._period = reset("SAMPLE_PERIOD_CYCLES")
         self._apply_delay = reset("APPLY_DELAY_CYCLES")  # the one in force
-        self._apply_delay_new = None  # (cycle it comes into force, value) after a write
         self._wd_n = reset("WATCHDOG_STROBES")  # the one in force
-        self._wd_n_new = None  # (cycle it comes into force, value) after a write
+        self._limits_new = []  # (cycle it comes into force, attribute, value) after a write
         self._sclk_div = reset("DAC_SCLK_DIV")
         self._pwm_top = reset("PWM_TOP_CYCLES")
         self._cmd_reg = [[0, 0, 0] for _ in range(n)]  # (value before, value from, from cycle)
@@ -696,9 +695,9 @@ class ServoCoreModel:
         elif name == "SAMPLE_PERIOD_CYCLES":
             self._period = value
         elif name == "APPLY_DELAY_CYCLES":
-            self._apply_delay_new = (t + APPLY_DELAY_LATENCY_CYCLES, value)
+            self._limits_new.append((t + APPLY_DELAY_LATENCY_CYCLES, "_apply_delay", value))
         elif name == "WATCHDOG_STROBES":
-            self._wd_n_new = (t + WATCHDOG_STROBES_LATENCY_CYCLES, value)
+            self._limits_new.append((t + WATCHDOG_STROBES_LATENCY_CYCLES, "_wd_n", value))
         elif name == "DAC_SCLK_DIV":
             self._sclk_div = value
         elif name == "PWM_TOP_CYCLES":
@@ -829,7 +828,7 @@ class ServoCoreModel:
 
     def _next_event(self):
         t = self.t
-        if self._trig_at == t or self._applied or self._apply_delay_new or self._wd_n_new:
+        if self._trig_at == t or self._applied or self._limits_new:
             return t
         ph = self._ph
         if self._enable:
@@ -1008,11 +1007,11 @@ class ServoCoreModel:
 
         self._ph = ph_n
         self.t = t = t + 1
-        # limits written to the bank come into force a clock after they read back
-        if self._apply_delay_new and t >= self._apply_delay_new[0]:
-            self._apply_delay, self._apply_delay_new = self._apply_delay_new[1], None
-        if self._wd_n_new and t >= self._wd_n_new[0]:
-            self._wd_n, self._wd_n_new = self._wd_n_new[1], None
+        if self._limits_new:  # limits written to the bank come into force a clock after they read back
+            for cycle, attribute, value in self._limits_new:
+                if cycle <= t:
+                    setattr(self, attribute, value)
+            self._limits_new = [new for new in self._limits_new if new[0] > t]
         self._update_estop()
         self._log_safe()
 

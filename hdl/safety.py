@@ -48,7 +48,8 @@ class SafetyMonitor(wiring.Component):
         strobe ends. Reset and a disabled watchdog count as an applied commit, so the period
         in which the watchdog is switched on (or reset ends) is never counted as empty.
         0 = watchdog off. The N in force in a cycle is the input of the cycle before
-        (``WATCHDOG_STROBES_LATENCY_CYCLES`` = 1; in cycle 0 ``watchdog_strobes_init``). Trip latency: ``safe`` is 1 in the cycle after that N-th strobe
+        (``WATCHDOG_STROBES_LATENCY_CYCLES`` = 1; in cycle 0 ``watchdog_strobes_init``).
+        Trip latency: ``safe`` is 1 in the cycle after that N-th strobe
         (``WATCHDOG_RESPONSE_CYCLES``), ``fault_watchdog`` the cycle after that.
     estop_n : In(1)
         Raw asynchronous e-stop pin, active low, 2-FF synchronised (synchroniser init 1,
