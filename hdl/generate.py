@@ -319,6 +319,7 @@ def synth_reports(device: str = "ice40-up5k", *, target_mhz: float = 50.0, work_
             luts, ffs, lc_kind = _count_cells(stat, ("SB_LUT4",)), _count_cells(stat, ("SB_DFF",)), "ICESTORM_LC"
         else:
             luts, ffs, lc_kind = _count_cells(stat, ("LUT4",)), _count_cells(stat, ("TRELLIS_FF",)), "TRELLIS_COMB"
+        versions = f"{yv}; {pnr} {importlib.metadata.version('yowasp-' + pnr)}"
         reports = []
         for first_seed in range(seed, seed + seeds):
             report, run_seed, unplaced = _place_and_route(work, pnr, pnr_exe, pnr_args, target_mhz,
@@ -328,8 +329,7 @@ def synth_reports(device: str = "ice40-up5k", *, target_mhz: float = 50.0, work_
                 device=device, luts=luts, ffs=ffs, logic_cells_used=lc["used"],
                 logic_cells_available=lc["available"],
                 fmax_mhz=min(v["achieved"] for v in report["fmax"].values()), target_mhz=target_mhz,
-                tool_versions=f"{yv}; {pnr} {importlib.metadata.version('yowasp-' + pnr)}",
-                seed=run_seed, unplaced_seeds=tuple(unplaced)))
+                tool_versions=versions, seed=run_seed, unplaced_seeds=tuple(unplaced)))
     return reports
 
 
