@@ -29,9 +29,9 @@ import numpy as np
 from deltaservo.dsp import mdds, pid, tdc
 from deltaservo.dsp.control import Reference
 from deltaservo.dsp.measure import FloatEstimator, Measurement, float_estimator
-from deltaservo.sim.dynamics import joint_first_order_model
 from deltaservo.sim.experiments import Experiment
 from deltaservo.sim.params import RobotParams
+from deltaservo.sim.project import design_of
 
 __all__ = [
     "CONTROLLERS",
@@ -74,13 +74,18 @@ LawFactory = Callable[[Experiment, RobotParams, float, float, FloatEstimator[flo
 
 
 def _design_model(exp: Experiment, params: RobotParams, theta0_rad) -> tuple[np.ndarray, np.ndarray]:
-    return joint_first_order_model(params, theta0_rad)
+    return design_of(params).model(params, theta0_rad)  # a project's identified (a, b), else linearised
+
+
+def _or(value, default):
+    """A project's design value (sim/project.py), or the default here when it gives none."""
+    return default if value is None else value
 
 
 def _mdds_params(a: float, b: float, params: RobotParams, anti_windup: bool) -> mdds.MddsParams:
     return mdds.MddsParams(
-        c1_1_s=MDDS_C1_1_S,
-        b_bar=mdds.choose_b_bar(b, B_BAR_MARGIN),
+        c1_1_s=design_of(params).c1_1_s,
+        b_bar=mdds.choose_b_bar(b, _or(design_of(params).b_bar_margin, B_BAR_MARGIN)),
         a_1_s=a,
         h_s=params.control_period_s,
         u_limit_v=params.drive.command_limit_v,
@@ -114,7 +119,13 @@ def _pid_paper(
 def _pid_tuned(
     exp: Experiment, params: RobotParams, a: float, b: float, est: FloatEstimator[float]
 ) -> JointLaw[pid.PidParams, pid.PidState]:
-    p = pid.tuned_params(a, b, h_s=params.control_period_s, u_limit_v=params.drive.command_limit_v)
+    p = pid.tuned_params(
+        a,
+        b,
+        bandwidth_rad_s=design_of(params).pid_bandwidth_rad_s,
+        h_s=params.control_period_s,
+        u_limit_v=params.drive.command_limit_v,
+    )
     return JointLaw("pid-tuned", pid.step, pid.initial_state, p, est)
 
 

@@ -33,6 +33,7 @@ this module adds only how the Python FPGA model is stepped.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
@@ -51,7 +52,6 @@ from deltaservo.hdl.regmap import (
     BUS_ACCESS_CYCLES,
     DEFAULT_FILTER_CYCLES,
     WRITE_EFFECT_CYCLES,
-    build_register_map,
 )
 from deltaservo.sim import controllers
 from deltaservo.sim.bittrue import BitTrueLoop, LoopContext, LoopHooks, StopAfterStrobes
@@ -59,6 +59,7 @@ from deltaservo.sim.encoder import pin_events
 from deltaservo.sim.experiments import Experiment, ReferenceTrack, reference_track
 from deltaservo.sim.loop import run_float
 from deltaservo.sim.params import RobotParams
+from deltaservo.sim.project import build_of
 from deltaservo.sim.results import FAULT_REGISTERS, FpgaFaults, Run
 from deltaservo.sim.skeleton import Schedule
 
@@ -156,7 +157,7 @@ def build_axis_controllers(
 
 
 def _default_edge_timing(params: RobotParams) -> EdgeTiming:
-    rm = build_register_map()
+    rm = build_of(params).register_map(params.timing.control_rate_hz)
     return EdgeTiming(
         rm.clk_hz // params.timing.control_rate_hz,
         min_edge_cycles(DEFAULT_FILTER_CYCLES),
@@ -188,9 +189,13 @@ def _instrument_axes(axes: Sequence[AxisController[Any, Any]]) -> Instrument:
 def run_model(exp: Experiment, controller: str, params: RobotParams, progress=None) -> Run:
     """Run ``exp`` with ``controller`` on the bit-true backend (C28x at 150 MHz, the
     :mod:`deltaservo.hdl.model` FPGA, reference streamed from the host)."""
-    rate = params.timing.control_rate_hz
+    rate, pwm_hz = params.timing.control_rate_hz, build_of(params).pwm_hz
     return run_model_with(
-        exp, controller, params, fpga_factory=lambda rm, pins: HdlModelPort(rm, pins, rate), progress=progress
+        exp,
+        controller,
+        params,
+        fpga_factory=lambda rm, pins: HdlModelPort(rm, pins, rate, pwm_hz),
+        progress=progress,
     )
 
 
@@ -198,12 +203,13 @@ class HdlModelPort:
     """:class:`FpgaPort` over :class:`deltaservo.hdl.model.ServoCoreModel` (built for ``regmap``'s
     parameters; ``start_pins``: per axis the resting ``(a, b)`` levels after reset)."""
 
-    def __init__(self, regmap, start_pins, sample_rate_hz: float):
+    def __init__(self, regmap, start_pins, sample_rate_hz: float, pwm_frequency_hz: float | None = None):
         from deltaservo.hdl.model import ServoCoreModel  # the FPGA engineer's bit-true model
 
         self.regmap = regmap
+        pwm = {} if pwm_frequency_hz is None else {"pwm_frequency_hz": pwm_frequency_hz}
         self.model = ServoCoreModel(
-            regmap.n_axes, regmap.clk_hz, regmap.output, sample_rate_hz=sample_rate_hz
+            regmap.n_axes, regmap.clk_hz, regmap.output, sample_rate_hz=sample_rate_hz, **pwm
         )
         for axis, (a, b) in enumerate(start_pins):
             self.model.set_encoder(axis, 0, a, b, 0)
@@ -280,9 +286,10 @@ def build_loop(
     build at ``clk_hz`` for the control rate)."""
     if reference_source not in ("stream", "stored"):
         raise ModelLoopError(f"reference_source must be 'stream' or 'stored', not {reference_source!r}")
-    if regmap is None:
-        clk = clk_hz if clk_hz is not None else build_register_map().clk_hz
-        regmap = build_register_map(3, clk, "dac", sample_rate_hz=params.timing.control_rate_hz)
+    if regmap is None:  # the project's build (sim/project.py), a plain RobotParams: 3 axes, DAC
+        build = build_of(params)
+        build = dataclasses.replace(build, clk_hz=clk_hz) if clk_hz is not None else build
+        regmap = build.register_map(params.timing.control_rate_hz)
     tb = TimeBase(
         clk_hz=regmap.clk_hz,
         plant_rate_hz=params.timing.plant_rate_hz,

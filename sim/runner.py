@@ -83,11 +83,12 @@ def check_backend(backend: str, params: RobotParams) -> None:
     if backend in ("model", "sil", "pil"):  # sil and pil run the model backend's loop
         from deltaservo.dsp.target import C28X_150MHZ
         from deltaservo.firmware_model.timebase import TimeBase, TimeBaseError
-        from deltaservo.hdl.regmap import DEFAULT_CLK_HZ
+        from deltaservo.sim.project import build_of, check_closed_loop_build
 
+        check_closed_loop_build(build_of(params))
         try:
             TimeBase(
-                clk_hz=DEFAULT_CLK_HZ,
+                clk_hz=build_of(params).clk_hz,
                 plant_rate_hz=params.timing.plant_rate_hz,
                 control_rate_hz=params.timing.control_rate_hz,
                 dsp_clock_hz=C28X_150MHZ.clock_hz,

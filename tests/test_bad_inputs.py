@@ -90,7 +90,7 @@ def test_failed_multi_step_command_leaves_the_folder_as_it_was(tmp_path, capsys,
     from deltaservo.hdl import generate
     from deltaservo.sim import runner
 
-    monkeypatch.setattr(generate, "render", lambda: {"deltaservo_top.v": "// new Verilog\n"})
+    monkeypatch.setattr(generate, "render", lambda **build: {"deltaservo_top.v": "// new Verilog\n"})
 
     def failing_experiment(name, controllers, params, backend="float", out_dir=None, **kw):
         (out_dir / name).mkdir()

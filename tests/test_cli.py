@@ -89,6 +89,7 @@ BAD_VALUES = {
     "cosim NAME": (["cosim", "nosuch"], ["'nosuch'"]),
     "cosim --sim": (["cosim", "step", "--sim", "modelsim"], ["--sim", "'modelsim'"]),
     "cosim --config": (["cosim", "step", "--config", "missing.toml"], ["missing.toml"]),
+    "init FILE (exists)": (["init", "bad.toml"], ["bad.toml", "--force"]),
 }
 
 

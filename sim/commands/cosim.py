@@ -54,6 +54,9 @@ def add_arguments(parser):
         help="keep the simulator's files (job, result, results.xml, sim.log) in <out>/<name>/logs/",
     )
     parser.add_argument("--config", metavar="FILE", help="robot parameters (TOML, see docs/robot.md)")
+    from deltaservo.sim.project import add_project_option
+
+    add_project_option(parser)
     parser.add_argument(
         "--out", default="out/cosim", metavar="DIR", help="output folder (default: %(default)s)"
     )
@@ -86,9 +89,9 @@ def run(args) -> int:
 
     from deltaservo.common import check_output_folder
     from deltaservo.sim.cosim.build import run_dir
-    from deltaservo.sim.params import RobotParams, load_params
+    from deltaservo.sim.project import project_from_args
 
-    params = load_params(args.config) if args.config else RobotParams()
+    params = project_from_args(args)  # --project or --config (sim/project.py)
     duration_s = _validate(args, params)
     out = pathlib.Path(args.out) / args.name
     check_output_folder(out)
@@ -142,7 +145,7 @@ def _run_staged(args, params, out, owns, work, progress, bar):
                 args.controller,
                 simulator=args.sim,
                 duration_s=args.duration,
-                config=args.config,
+                project=params,  # --project or --config, with its build and design
                 out_dir=work,
                 waves=args.waves,
                 progress=progress,

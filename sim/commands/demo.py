@@ -25,6 +25,9 @@ PARTS = ("hdl", "firmware", *EXPERIMENT_NAMES, "cosim")
 def add_arguments(parser):
     parser.add_argument("--out", default="out", metavar="DIR", help="output folder (default: %(default)s)")
     parser.add_argument("--config", metavar="FILE", help="robot parameters (TOML, see docs/robot.md)")
+    from deltaservo.sim.project import add_project_option
+
+    add_project_option(parser)
     parser.add_argument("--no-cosim", action="store_true", help="skip the closing co-simulation")
 
 
@@ -41,11 +44,11 @@ def run(args) -> int:
     from deltaservo.hdl.generate import render
     from deltaservo.sim import report
     from deltaservo.sim.commands import export_coeffs
-    from deltaservo.sim.params import RobotParams, load_params
+    from deltaservo.sim.project import project_from_args
     from deltaservo.sim.runner import BACKENDS, DEFAULT_CONTROLLERS, check_experiment, run_experiment
 
     # every stage's inputs are checked (and the small outputs rendered) before any work is done
-    params = load_params(args.config) if args.config else RobotParams()
+    params = project_from_args(args)  # --project or --config (sim/project.py)
     out = pathlib.Path(args.out)
     check_output_folder(out)
     coeff_files, coeff_report = export_coeffs.render_files(
@@ -55,7 +58,7 @@ def run(args) -> int:
     for backend in BACKENDS:
         for name in EXPERIMENT_NAMES:
             check_experiment(name, controllers, params, backend)
-    hdl_texts = render()  # last: it takes seconds
+    hdl_texts = render(**params.build.core_params(params.timing.control_rate_hz))  # last: it takes seconds
     cosim = not args.no_cosim and importlib.util.find_spec("deltaservo.sim.cosim.demo") is not None
 
     with StagedOutput(out, list(PARTS)) as stage:
@@ -83,6 +86,6 @@ def run(args) -> int:
             from deltaservo.sim.cosim import demo as cosim_demo
 
             _section("Co-simulation: generated Verilog + firmware model + robot")
-            cosim_demo.run(params, stage / "cosim", config=args.config)
+            cosim_demo.run(params, stage / "cosim")
     print(f"\nwrote {out}/")
     return 0

@@ -28,6 +28,9 @@ def add_arguments(parser):
         "emulated Cortex-M4); default: %(default)s",
     )
     parser.add_argument("--config", metavar="FILE", help="robot parameters (TOML, see docs/robot.md)")
+    from deltaservo.sim.project import add_project_option
+
+    add_project_option(parser)
     parser.add_argument("--out", default="out", metavar="DIR", help="output folder (default: %(default)s)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     parser.add_argument(
@@ -41,11 +44,11 @@ def add_arguments(parser):
 
 def run(args) -> int:
     from deltaservo.sim import report
-    from deltaservo.sim.params import RobotParams, load_params
+    from deltaservo.sim.project import project_from_args
     from deltaservo.sim.runner import parse_controllers, run_experiment
 
     controllers = parse_controllers(args.controller)
-    params = load_params(args.config) if args.config else RobotParams()
+    params = project_from_args(args)  # --project or --config (sim/project.py)
     _, summaries = run_experiment(
         args.name,
         controllers,

@@ -22,6 +22,9 @@ LAWS = {"mdds": ("mdds", "mdds"), "pid": ("pid", "pid-tuned")}
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", metavar="FILE", help="robot parameters (TOML, see docs/robot.md)")
+    from deltaservo.sim.project import add_project_option
+
+    add_project_option(parser)
     parser.add_argument(
         "--controller",
         choices=["mdds", "pid", "all"],
@@ -73,16 +76,23 @@ def render_files(args, params) -> tuple[dict[str, str], str]:
     from deltaservo.common import require_number
     from deltaservo.dsp import cheader, coeffs
     from deltaservo.hdl import export
-    from deltaservo.hdl.regmap import build_register_map
+    from deltaservo.sim.project import build_of
 
     if args.c1 is not None:
         require_number("--c1", args.c1, 0, params.timing.control_rate_hz, lo_open=True, hi_open=True)
     sets = _sets(args, params)
-    rm = build_register_map(3, sample_rate_hz=float(params.timing.control_rate_hz))
+    build = build_of(params)  # the project's FPGA build: the header of the Verilog hdl generate writes
+    rm = build.register_map(params.timing.control_rate_hz)
     if args.format == "c":
-        files = {"deltaservo_coeffs.h": cheader.c_header(sets), "deltaservo_regs.h": export.c_header(rm)}
+        files = {
+            "deltaservo_coeffs.h": cheader.c_header(sets),
+            "deltaservo_regs.h": export.c_header(rm, build.bus),
+        }
     else:
-        files = {"deltaservo_coeffs.json": cheader.json_text(sets), "regmap.json": export.json_map(rm)}
+        files = {
+            "deltaservo_coeffs.json": cheader.json_text(sets),
+            "regmap.json": export.json_map(rm, build.bus),
+        }
     return files, coeffs.report(sets)
 
 
@@ -90,9 +100,9 @@ def run(args) -> int:
     from pathlib import Path
 
     from deltaservo.common import StagedOutput, check_output_folder, write_text_atomic
-    from deltaservo.sim.params import RobotParams, load_params
+    from deltaservo.sim.project import project_from_args
 
-    params = load_params(args.config) if args.config else RobotParams()
+    params = project_from_args(args)  # --project or --config (sim/project.py)
     check_output_folder(args.out)
     files, report = render_files(args, params)
     out = Path(args.out)

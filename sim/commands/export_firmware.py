@@ -31,6 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="experiment whose start pose the laws are designed for (default: %(default)s)",
     )
     parser.add_argument("--config", metavar="FILE", help="robot parameters (TOML, see docs/robot.md)")
+    from deltaservo.sim.project import add_project_option
+
+    add_project_option(parser)
     parser.add_argument(
         "-o", "--out", required=True, metavar="DIR", help="output folder (created if missing)"
     )
@@ -42,7 +45,7 @@ def run(args) -> int:
     from deltaservo.common import StagedOutput, check_output_folder, write_text_atomic
     from deltaservo.sim.experiments import EXPERIMENTS
     from deltaservo.sim.model_loop import build_loop
-    from deltaservo.sim.params import RobotParams, load_params
+    from deltaservo.sim.project import project_from_args
     from deltaservo.sim.runner import validate_controllers
     from deltaservo.sim.sil import firmware_files
 
@@ -50,7 +53,7 @@ def run(args) -> int:
         raise ValueError(
             f"--experiment: unknown experiment {args.experiment!r}; choose from {', '.join(EXPERIMENTS)}"
         )
-    params = load_params(args.config) if args.config else RobotParams()
+    params = project_from_args(args)  # --project or --config (sim/project.py)
     check_output_folder(args.out)
     try:
         validate_controllers([args.controller])

@@ -16,14 +16,38 @@ _FORMATS = ("markdown", "c", "json")
 
 
 def _build_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--axes", type=int, default=3, help="number of axes, 1..8 (default 3)")
-    p.add_argument("--clk-hz", type=int, default=50_000_000, help="sync clock in Hz (default 50000000)")
-    p.add_argument("--output", default="both", help="command outputs: dac, pwm or both (default both)")
+    # defaults None: the project's [build] (sim/project.py; without --project: 3, 50 MHz, both)
+    p.add_argument("--axes", type=int, help="number of axes, 1..8 (default: the project's, 3)")
+    p.add_argument("--clk-hz", type=int, help="sync clock in Hz (default: the project's, 50000000)")
+    p.add_argument("--output", help="command outputs: dac, pwm or both (default: the project's, both)")
     p.add_argument(
-        "--sample-rate-hz", type=float, default=1000.0, help="reset strobe rate in Hz (default 1000)"
+        "--sample-rate-hz",
+        type=float,
+        help="reset strobe rate in Hz (default: the project's timing.control_rate_hz, 1000)",
     )
-    p.add_argument("--pwm-hz", type=float, default=20000.0, help="reset PWM frequency in Hz (default 20000)")
-    p.add_argument("--bus", default="wishbone", help="host interface: wishbone or spi (default wishbone)")
+    p.add_argument("--pwm-hz", type=float, help="reset PWM frequency in Hz (default: the project's, 20000)")
+    p.add_argument("--bus", help="host interface: wishbone or spi (default: the project's, wishbone)")
+    from deltaservo.sim.project import add_project_option
+
+    add_project_option(p)
+
+
+def _from_project(args) -> None:
+    """Fill the build options not given from the project's [build] (the command line wins)."""
+    from deltaservo.sim.project import project_from_args
+
+    project = project_from_args(args)
+    b = project.build
+    for name, value in (
+        ("axes", b.axes),
+        ("clk_hz", b.clk_hz),
+        ("output", b.output),
+        ("sample_rate_hz", float(project.timing.control_rate_hz)),
+        ("pwm_hz", float(b.pwm_hz)),
+        ("bus", b.bus),
+    ):
+        if getattr(args, name) is None:
+            setattr(args, name, value)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -106,6 +130,7 @@ def run(args) -> int:
     from deltaservo.common import StagedOutput, check_output_folder, write_text_atomic
     from deltaservo.hdl import generate as gen
 
+    _from_project(args)
     _validate(args)
     if args.hdl_command == "generate":
         check_output_folder(args.out)

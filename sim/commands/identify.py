@@ -44,6 +44,9 @@ def add_arguments(parser):
         help="encoder counts per joint radian for FILE.csv (default: from the robot parameters)",
     )
     parser.add_argument("--config", metavar="FILE", help="robot parameters (TOML, see docs/robot.md)")
+    from deltaservo.sim.project import add_project_option
+
+    add_project_option(parser)
 
 
 def _method_lines(result):
@@ -75,9 +78,9 @@ def _validate(args, params) -> None:
 
 def run(args) -> int:
     from deltaservo.sim import identify
-    from deltaservo.sim.params import RobotParams, load_params
+    from deltaservo.sim.project import project_from_args
 
-    params = load_params(args.config) if args.config else RobotParams()
+    params = project_from_args(args)  # --project or --config (sim/project.py)
     if args.simulate == (args.csv is not None):
         raise ValueError(
             "give either FILE.csv or --simulate, not " + ("both" if args.simulate else "neither")

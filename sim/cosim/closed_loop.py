@@ -91,9 +91,15 @@ def _experiment(name: str, duration_s: float | None):
     return exp
 
 
-def _params(config: str | None):
+def _params(config: str | None, project: dict | None = None):
+    """The robot of a job: ``project`` (a project's values, ``sim.project.as_tables``) if given,
+    else the robot file ``config`` (None: the defaults)."""
     from deltaservo.sim.params import RobotParams, load_params
 
+    if project is not None:
+        from deltaservo.sim.project import project_from_data
+
+        return project_from_data(project)
     return load_params(config) if config else RobotParams()
 
 
@@ -115,7 +121,7 @@ def loop_setup(job: dict):
     return model_loop.build_loop(
         _experiment(job["experiment"], job.get("duration_s")),
         job["controller"],
-        _params(job.get("config")),
+        _params(job.get("config"), job.get("project")),
         regmap=regmap,
         filter_cycles=job.get("filter_cycles", 3),
         apply_delay_cycles=job.get("apply_delay_cycles", model_loop.DEFAULT_APPLY_DELAY_CYCLES),
@@ -344,6 +350,7 @@ def run_cosim(
     cache_dir=None,
     progress=None,
     pgo: bool = True,
+    project=None,
     **loop_options,
 ):
     """Run ``experiment`` with ``controller`` in co-simulation and return its
@@ -355,7 +362,8 @@ def run_cosim(
     twice a second from a helper thread with the simulated seconds done (polled from the test
     body's :data:`PROGRESS_FILE`); ``pgo=False`` builds Verilator without profile-guided
     optimisation (``BuildConfig.pgo``: a shorter build for short runs, such as the tests'; Icarus
-    ignores it and keeps its one build); ``loop_options``: ``apply_delay_cycles``,
+    ignores it and keeps its one build); ``project``: a :class:`~deltaservo.sim.project.Project`
+    (robot, FPGA build, design) used instead of ``config``; ``loop_options``: ``apply_delay_cycles``,
     ``watchdog_strobes``, ``filter_cycles``, ``reference_source``, ``isr_extra_dsp_cycles`` (as in
     ``run_model_with``).
     """
@@ -363,6 +371,7 @@ def run_cosim(
 
     from deltaservo.sim import controllers as ctl
     from deltaservo.sim.cosim.build import BuildConfig, build
+    from deltaservo.sim.project import as_tables, build_of, check_closed_loop_build
 
     exp = _experiment(experiment, duration_s)
     if controller not in ctl.CONTROLLERS:
@@ -377,10 +386,14 @@ def run_cosim(
     for key in loop_options:
         if key not in known:
             raise CosimJobError(f"unknown loop option {key!r}; choose from {', '.join(sorted(known))}")
-    params = _params(config)
+    params = project if project is not None else _params(config)
+    fpga = build_of(params)  # a project's build (sim/project.py); a robot file: 3 axes, DAC
+    check_closed_loop_build(fpga)
     cfg = BuildConfig(
-        n_axes=3,
-        output="dac",
+        n_axes=fpga.axes,
+        clk_hz=fpga.clk_hz,
+        output=fpga.output,
+        pwm_frequency_hz=fpga.pwm_hz,
         sample_rate_hz=float(params.timing.control_rate_hz),
         simulator=simulator,
         waves=waves,
@@ -393,6 +406,7 @@ def run_cosim(
         "controller": controller,
         "duration_s": duration_s,
         "config": str(Path(config).absolute()) if config else None,
+        "project": as_tables(project) if project is not None else None,
         "fault": fault,
         **loop_options,
     }
@@ -402,7 +416,7 @@ def run_cosim(
     stop = threading.Event()
     poller = None
     if progress is not None:
-        rate = float(_params(config).timing.control_rate_hz)
+        rate = float(params.timing.control_rate_hz)
 
         def poll():
             last = None

@@ -31,13 +31,20 @@ def run(params, out_dir, config: str | None = None) -> bool:
     from deltaservo.sim.cosim.closed_loop import run_cosim
     from deltaservo.sim.experiments import EXPERIMENTS
     from deltaservo.sim.model_loop import run_model
+    from deltaservo.sim.project import Project
 
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     work = run_dir("demo-trajectory-mdds")
     try:
         r = run_cosim(
-            "trajectory", "mdds", simulator="verilator", duration_s=DEMO_WINDOW_S, config=config, out_dir=work
+            "trajectory",
+            "mdds",
+            simulator="verilator",
+            duration_s=DEMO_WINDOW_S,
+            config=config,
+            out_dir=work,
+            project=params if isinstance(params, Project) else None,  # its build and design
         )
     except CosimError as exc:  # one line (the run folder with its log stays)
         raise CosimFailed(str(exc)) from None
