@@ -60,6 +60,7 @@ from deltaservo.sim.experiments import Experiment, ReferenceTrack, reference_tra
 from deltaservo.sim.loop import run_float
 from deltaservo.sim.params import RobotParams
 from deltaservo.sim.project import build_of
+from deltaservo.sim.pwm_drive import PwmVoltage
 from deltaservo.sim.results import FAULT_REGISTERS, FpgaFaults, Run
 from deltaservo.sim.skeleton import Schedule
 
@@ -215,6 +216,7 @@ class HdlModelPort:
             self.model.set_encoder(axis, 0, a, b, 0)
         self._dac_ptr = 0
         self._en_ptr = 1  # the (0, 1) reset entry is the loop's starting state
+        self._pwm_acc = None
 
     def read(self, address, cycle):
         return self.model.read(cycle, address)
@@ -240,6 +242,15 @@ class HdlModelPort:
             self._en_ptr += 1
         out.sort(key=lambda e: e[0])
         return out
+
+    def pwm_accumulators(self, cycle):
+        """Per axis the signed high cycles of ``pwm_h`` before ``cycle`` (sim/pwm_drive.py)."""
+        if self._pwm_acc is None:
+            from deltaservo.sim.pwm_drive import PwmAccumulator
+
+            self._pwm_acc = PwmAccumulator(self.model.pwm_loads, self.regmap.n_axes)
+        self.model.flush_pwm(cycle)
+        return self._pwm_acc(cycle)
 
     def first_irq_high_cycle(self, after):
         m = self.model
@@ -390,6 +401,7 @@ def run_model_with(
     codes = [0, 0, 0]
     enabled = 1
     u = [0.0, 0.0, 0.0]
+    pwm = None if loop.regmap.has_dac else PwmVoltage(tb.cycles_per_plant_step)  # sim/pwm_drive.py
     results = []
     gen = pending = None
     queued = []  # strobes whose interrupt waits for the running one
@@ -406,6 +418,8 @@ def run_model_with(
                 else:
                     enabled = int(value)
             u = [command_to_volts(c) for c in codes] if enabled else [0.0, 0.0, 0.0]
+        if pwm is not None:  # a PWM-only build: the bridge's mean voltage over the step before
+            u = pwm.volts(fpga.pwm_accumulators(t_n), enabled)
         for j, edges in enumerate(boundary(n, u, enabled)):
             if edges:
                 pins(j, pin_events(edges))

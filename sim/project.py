@@ -253,17 +253,13 @@ class Project(RobotParams):
 
 def check_closed_loop_build(build: Build) -> None:
     """What the bit-true loops (model backend, co-simulation) need of a build, one-line
-    ParamsError naming the key: one axis per joint of the delta (3), the plant's voltage from the
-    DAC (dac or both; the PWM's mean voltage is not modelled yet), the Wishbone bus."""
+    ParamsError naming the key: one axis per joint of the delta (3) and the Wishbone bus. The
+    plant's voltage comes from the DAC (dac, both) or, PWM-only, from the bridge's mean voltage
+    (sim/pwm_drive.py)."""
     if build.axes != 3:
         raise ParamsError(
             f"build.axes must be 3 for the closed loop (one per joint of the delta robot), not {build.axes} "
             "(hdl generate and export-coeffs take any axis count)"
-        )
-    if build.output == "pwm":
-        raise ParamsError(
-            "build.output must be dac or both for the closed loop (the plant reads the DAC), not 'pwm' "
-            "(hdl generate and export-coeffs take it)"
         )
     if build.bus != "wishbone":
         raise ParamsError(f"build.bus must be wishbone for the closed loop, not {build.bus!r}")

@@ -14,7 +14,15 @@ from deltaservo.sim import kinematics, metrics
 from deltaservo.sim.experiments import EXPERIMENTS, Run
 from deltaservo.sim.params import RobotParams
 
-__all__ = ["summarize", "format_table", "write_csv", "write_json"]
+__all__ = [
+    "summarize",
+    "format_table",
+    "write_csv",
+    "write_json",
+    "design_record",
+    "format_design",
+    "summary_header",
+]
 
 
 def summarize(run: Run, params: RobotParams) -> dict:
@@ -141,3 +149,71 @@ def write_json(data, path: pathlib.Path) -> None:
         return o
 
     _write(path, json.dumps(clean(data), indent=2) + "\n")
+
+
+#: the designed constants the console shows, per law parameter class (all are in the JSON)
+_SHOWN = {
+    "MddsParams": ("c1_1_s", "b_bar"),
+    "TdcParams": ("kp_1_s2", "kd_1_s", "g_bar_rad_s2_v"),
+    "PidParams": ("kp_v_rad", "ki_v_rad_s", "kd_v_s_rad", "kff_vel_v_s_rad", "kff_acc_v_s2_rad"),
+}
+
+
+def design_record(
+    params: RobotParams, controllers: list[str], experiment: str, estimator: str | None = None
+) -> dict[str, list[dict]]:
+    """Per controller, per joint: the design model (``a_1_s``, ``b_rad_s2_v``) and every
+    parameter of the law as designed for ``experiment``'s start pose (what the run used)."""
+    import dataclasses
+
+    from deltaservo.sim import controllers as ctl
+    from deltaservo.sim.experiments import reference_track
+    from deltaservo.sim.project import design_of
+
+    exp = EXPERIMENTS[experiment]
+    theta0 = reference_track(exp, params).theta0_rad
+    a, b = design_of(params).model(params, theta0)
+    kw = {"estimator": estimator} if estimator else {}
+    out = {}
+    for name in controllers:
+        laws = ctl.build(name, exp, params, theta0, **kw)
+        out[name] = [
+            {
+                "a_1_s": float(a[j]),
+                "b_rad_s2_v": float(b[j]),
+                "law": type(law.params).__name__,
+                **dataclasses.asdict(law.params),
+            }
+            for j, law in enumerate(laws)
+        ]
+    return out
+
+
+def format_design(params: RobotParams, design: dict[str, list[dict]]) -> str:
+    """The console's account of the design: the project (file, hash), its values that differ from
+    the defaults, and per controller and joint a, b and the law's main constants."""
+    from deltaservo.sim.project import changed_values, project_record
+
+    rec = project_record(params)
+    lines = [f"project: {rec['file'] or 'defaults'} (sha256 {rec['sha256'][:12]})"]
+    changed = changed_values(params)
+    if changed:
+        lines.append(
+            "  differs from the defaults: " + ", ".join(f"{k} = {v!r} ({d!r})" for k, v, d in changed)
+        )
+    for name, joints in design.items():
+        for j, d in enumerate(joints, start=1):
+            shown = _SHOWN.get(d["law"], ())
+            consts = "  ".join(f"{k} = {d[k]:.6g}" for k in shown)
+            lines.append(
+                f"  {name:<13} joint {j}: a = {d['a_1_s']:.4g} 1/s, b = {d['b_rad_s2_v']:.4g} rad/(s^2 V)"
+                + (f"  {consts}" if consts else "")
+            )
+    return "\n".join(lines)
+
+
+def summary_header(params: RobotParams, design: dict[str, list[dict]]) -> dict:
+    """The summary JSON's record of the project (file, sha256, every value) and the designs."""
+    from deltaservo.sim.project import project_record
+
+    return {"project": project_record(params), "design": design}

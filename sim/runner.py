@@ -249,8 +249,15 @@ def run_experiment(
         if stage is not None:
             for r in runs:
                 report.write_csv(r, stage / f"{r.controller}_{backend}.csv", velocity=velocity)
+            design = report.design_record(params, controllers, name, velocity)  # the project and designs
             report.write_json(
-                {"experiment": name, "backend": backend, "runs": summaries}, stage / f"summary_{backend}.json"
+                {
+                    "experiment": name,
+                    "backend": backend,
+                    **report.summary_header(params, design),
+                    "runs": summaries,
+                },
+                stage / f"summary_{backend}.json",
             )
             if plots:
                 from deltaservo.sim.plots import plot_runs

@@ -88,11 +88,13 @@ def run(args) -> int:
     import shutil
 
     from deltaservo.common import check_output_folder
+    from deltaservo.sim import report
     from deltaservo.sim.cosim.build import run_dir
     from deltaservo.sim.project import project_from_args
 
     params = project_from_args(args)  # --project or --config (sim/project.py)
     duration_s = _validate(args, params)
+    print(report.format_design(params, report.design_record(params, [args.controller], args.name)))
     out = pathlib.Path(args.out) / args.name
     check_output_folder(out)
     owns = [

@@ -49,6 +49,7 @@ def run(args) -> int:
 
     controllers = parse_controllers(args.controller)
     params = project_from_args(args)  # --project or --config (sim/project.py)
+    print(report.format_design(params, report.design_record(params, controllers, args.name, args.velocity)))
     _, summaries = run_experiment(
         args.name,
         controllers,

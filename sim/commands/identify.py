@@ -43,6 +43,11 @@ def add_arguments(parser):
         metavar="X",
         help="encoder counts per joint radian for FILE.csv (default: from the robot parameters)",
     )
+    parser.add_argument(
+        "--write",
+        metavar="FILE",
+        help="also write the recommended estimate (least squares) as a project-file [design] fragment",
+    )
     parser.add_argument("--config", metavar="FILE", help="robot parameters (TOML, see docs/robot.md)")
     from deltaservo.sim.project import add_project_option
 
@@ -95,6 +100,8 @@ def run(args) -> int:
             f"{data.t_s.size} samples, {cpr:g} counts/rad, noise ratio {result.noise_ratio:.3g}"
         )
         print("\n".join(_method_lines(result)))
+        m = result.least_squares
+        _recommend(args, m.a_1_s, m.b_rad_s2_v, f"{args.csv}")
         return 0
 
     from deltaservo.sim.dynamics import joint_first_order_model
@@ -122,4 +129,43 @@ def run(args) -> int:
         f"(error {100 * (result.a_1_s / a_model[joint] - 1):+.2f} %, "
         f"{100 * (result.b_rad_s2_v / b_model[joint] - 1):+.2f} %)"
     )
+    _recommend(args, result.a_1_s, result.b_rad_s2_v, f"the simulated joint {args.joint} (mean of +/- steps)")
     return 0
+
+
+#: why identify recommends its least-squares estimate (printed and written into the fragment)
+WHY_LEAST_SQUARES = (
+    "it fits the position itself (no differentiation of quantised counts) over the whole record, "
+    "where the two-index method reads one 63.2 % crossing of differenced velocities"
+)
+
+
+def fragment_text(a_1_s: float, b_rad_s2_v: float, source: str) -> str:
+    """A project-file fragment holding the identified model (``[design] a_1_s, b_rad_s2_v``)."""
+    return (
+        f"# deltaservo identify: the least-squares estimate from {source}.\n"
+        f"# Recommended because {WHY_LEAST_SQUARES}.\n"
+        "# One value for every joint (the three drives are alike); a list [j1, j2, j3] gives each its own.\n"
+        "# Use it as a project file (--project FILE) or paste it into yours.\n"
+        "[design]\n"
+        f"a_1_s = {a_1_s!r}\n"
+        f"b_rad_s2_v = {b_rad_s2_v!r}\n"
+    )
+
+
+def _recommend(args, a_1_s: float, b_rad_s2_v: float, source: str) -> None:
+    """Say which estimate to use and why; with --write, write it as a project fragment."""
+    print(
+        f"recommended: least squares, a = {a_1_s:.3f} 1/s, b = {b_rad_s2_v:.3f} rad/(s^2 V): "
+        f"{WHY_LEAST_SQUARES}"
+    )
+    if args.write:
+        import tomllib
+
+        from deltaservo.common import write_text_atomic
+        from deltaservo.sim.project import project_from_data
+
+        text = fragment_text(float(a_1_s), float(b_rad_s2_v), source)
+        project_from_data(tomllib.loads(text))  # the fragment is a valid project (ranges checked)
+        write_text_atomic(args.write, text)
+        print(f"wrote {args.write} (use: --project {args.write})")

@@ -76,7 +76,7 @@ COMMENTS: dict[str, tuple[str, dict[str, str]]] = {
         {
             "axes": "1..8 (the closed loop needs 3: one per joint)",
             "clk_hz": "sync clock, 1000000 .. 2**32 - 1",
-            "output": '"dac", "pwm" or "both" (the closed loop reads the DAC: dac or both)',
+            "output": '"dac", "pwm" or "both" (pwm only: the plant gets the bridge mean voltage)',
             "pwm_hz": "reset PWM frequency (16-bit counter, >= 8-bit duty resolution)",
             "bus": '"wishbone" or "spi" (the closed loop runs wishbone)',
         },

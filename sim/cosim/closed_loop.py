@@ -209,19 +209,27 @@ async def closed_loop(dut, job: dict, hooks=None, testbench_cls=None) -> dict:
     ctx = LoopContext(loop, tbase, tb=tb, bus=bus, adapter=adapter)
     wall_loop0 = time.perf_counter()
 
+    from deltaservo.sim.pwm_drive import PwmVoltage
+
+    pwm = None if rm.has_dac else PwmVoltage(tbase.cycles_per_plant_step)
+
     async def plant_task():
         last_ldac = tb.dac_stats()["ldac_count"] if rm.has_dac else 0
         for n in range(loop.n_boundaries):
             await tb.wait_cycle(tbase.boundary_cycle(n))
             hooks.on_boundary(n, ctx)
             en = tb.drive_enable()
-            if en:
+            if pwm is not None:  # a PWM-only build: the bridge's mean voltage (sim/pwm_drive.py)
+                u = pwm.volts(tb.pwm_accumulators(), en)
+            elif en:
                 u = [command_to_volts(c) if c is not None else 0.0 for c in tb.dac_commands()]
             else:
                 u = [0.0] * n_ax
             for j, edges in enumerate(loop.boundary(n, u, en)):
                 adapter.add(j, edges)
-            if n % per == 1:  # LDAC records are updated on the edge ending its cycle: read later
+            if (
+                rm.has_dac and n % per == 1
+            ):  # LDAC records are updated on the edge ending its cycle: read later
                 st = tb.dac_stats()
                 if st["ldac_count"] != last_ldac:
                     loop.note_ldac(st["ldac_cycle"])
