@@ -1,8 +1,8 @@
 """Physical parameters of the delta robot and its drives: the one place that holds them.
 
 Every value is SI, with its unit in its name, and has a finite range (each table's ``_RANGES``,
-reasons in its docstring) checked before anything else. The defaults are the set of
-``/work/shared/notes/control.md`` (see ``docs/robot.md`` for sources and reasons); a TOML file
+reasons in its docstring) checked before anything else. The defaults are the
+project's reference set (see ``docs/robot.md`` for sources and reasons); a TOML file
 overrides any subset of them (:func:`load_params`, example in ``docs/examples/robot.toml``).
 A bad value raises :class:`ParamsError` (a :class:`ValueError`) with one line naming the key.
 """

@@ -219,3 +219,22 @@ def test_design_keys_change_the_laws_and_the_summary_records_them(tmp_path, caps
         (3 * w - a) / b
     )
     assert s["project"]["values"]["design"]["c1_1_s"] == 15.0 and len(s["project"]["sha256"]) == 64
+
+
+@pytest.mark.cosim
+def test_cosim_of_the_pwm_only_100mhz_build_is_bit_exact_with_its_model_backend():
+    """The project's build on Icarus (a short window: 100 MHz costs Icarus two cycles of work per
+    microsecond) against the model backend of the same project: counts, commands and the PWM's
+    mean bridge voltage at every plant boundary."""
+    pytest.importorskip("cocotb")
+    from deltaservo.sim.cosim.closed_loop import run_cosim
+    from deltaservo.sim.model_loop import run_model
+
+    p = project_from_data(tomllib.loads(PWM_BUILD))
+    window_s = 0.001  # one sample: its command reaches the pins and the plant within it
+    r = run_cosim("trajectory", "mdds", simulator="icarus", duration_s=window_s, project=p)
+    m = run_model(dataclasses.replace(EXPERIMENTS["trajectory"], duration_s=window_s), "mdds", p)
+    assert r.meta.clk_hz == 100_000_000
+    assert np.count_nonzero(m.meta.plant_voltage_v) >= 6  # the PWM drove the plant
+    assert np.array_equal(m.counts, r.counts) and np.array_equal(m.u_v, r.u_v)
+    assert np.array_equal(m.meta.plant_voltage_v, r.meta.plant_voltage_v)
