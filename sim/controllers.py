@@ -119,12 +119,10 @@ def _pid_paper(
 def _pid_tuned(
     exp: Experiment, params: RobotParams, a: float, b: float, est: FloatEstimator[float]
 ) -> JointLaw[pid.PidParams, pid.PidState]:
+    w = design_of(params).pid_bandwidth_rad_s  # a project's, else tuned_params' own default
+    bandwidth = {} if w is None else {"bandwidth_rad_s": w}
     p = pid.tuned_params(
-        a,
-        b,
-        bandwidth_rad_s=design_of(params).pid_bandwidth_rad_s,
-        h_s=params.control_period_s,
-        u_limit_v=params.drive.command_limit_v,
+        a, b, h_s=params.control_period_s, u_limit_v=params.drive.command_limit_v, **bandwidth
     )
     return JointLaw("pid-tuned", pid.step, pid.initial_state, p, est)
 

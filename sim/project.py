@@ -52,6 +52,7 @@ __all__ = [
     "build_of",
     "check_closed_loop_build",
     "design_of",
+    "default_pid_bandwidth",
     "project_from_args",
     "project_from_data",
     "add_project_option",
@@ -64,7 +65,7 @@ __all__ = [
 BUS_KINDS = ("wishbone", "spi")
 
 
-def _default_pid_bandwidth() -> float:
+def default_pid_bandwidth() -> float:
     """The tuned PID's default bandwidth, read from ``dsp.pid.tuned_params`` (its one home)."""
     from deltaservo.dsp import pid
 
@@ -149,18 +150,18 @@ class Design:
     ``c1_1_s`` MDDS (and TDC) manifold slope c1 in 1/s, in (0, control rate) (the discrete
     manifold needs c1·h < 1; default the paper's 20); ``b_bar_margin`` |b̄|/b of MDDS and TDC in
     [1, 100] (absent: the controllers' own default, ``sim.controllers``); ``pid_bandwidth_rad_s``
-    the tuned PID's closed-loop pole ω in (0, 10000] rad/s (default that of
-    ``dsp.pid.tuned_params``); ``a_1_s`` and ``b_rad_s2_v`` an identified first-order joint
-    model b/(s(s+a)) (``identify --write`` writes them): one number for every joint or a list of
-    one per joint, a in [0, 10000] 1/s, b in (0, 1e6] rad/(s²·V); absent, the controllers are
-    designed on the linearised model at the experiment's start pose.
+    the tuned PID's closed-loop pole ω in (0, 10000] rad/s (absent: that of
+    ``dsp.pid.tuned_params``, :func:`default_pid_bandwidth`); ``a_1_s`` and ``b_rad_s2_v`` an
+    identified first-order joint model b/(s(s+a)) (``identify --write`` writes them): one number
+    for every joint or a list of one per joint, a in [0, 10000] 1/s, b in (0, 1e6] rad/(s²·V);
+    absent, the controllers are designed on the linearised model at the experiment's start pose.
     """
 
-    _OPTIONAL: ClassVar[tuple[str, ...]] = ("b_bar_margin", "a_1_s", "b_rad_s2_v")
+    _OPTIONAL: ClassVar[tuple[str, ...]] = ("b_bar_margin", "pid_bandwidth_rad_s", "a_1_s", "b_rad_s2_v")
 
     c1_1_s: float = field(default_factory=_default_c1)
     b_bar_margin: float | None = None
-    pid_bandwidth_rad_s: float = field(default_factory=_default_pid_bandwidth)
+    pid_bandwidth_rad_s: float | None = None
     a_1_s: float | tuple[float, ...] | None = None
     b_rad_s2_v: float | tuple[float, ...] | None = None
 
@@ -173,10 +174,16 @@ class Design:
                 "b_bar_margin",
                 float(require_number("design.b_bar_margin", self.b_bar_margin, 1, 100, error=ParamsError)),
             )
-        w = require_number(
-            "design.pid_bandwidth_rad_s", self.pid_bandwidth_rad_s, 0, 1e4, lo_open=True, error=ParamsError
-        )
-        set_(self, "pid_bandwidth_rad_s", float(w))
+        if self.pid_bandwidth_rad_s is not None:
+            w = require_number(
+                "design.pid_bandwidth_rad_s",
+                self.pid_bandwidth_rad_s,
+                0,
+                1e4,
+                lo_open=True,
+                error=ParamsError,
+            )
+            set_(self, "pid_bandwidth_rad_s", float(w))
         for name, lo, hi, lo_open in (("a_1_s", 0, 1e4, False), ("b_rad_s2_v", 0, 1e6, True)):
             v = getattr(self, name)
             if v is None:

@@ -85,8 +85,8 @@ COMMENTS: dict[str, tuple[str, dict[str, str]]] = {
         "controller design constants (docs/control.md)",
         {
             "c1_1_s": "MDDS/TDC manifold slope c1, 1/s, in (0, control_rate_hz)",
-            "b_bar_margin": "|b_bar|/b of MDDS/TDC, [1, 100]; absent: the controllers' default",
-            "pid_bandwidth_rad_s": "tuned PID pole omega, rad/s, in (0, 10000]",
+            "b_bar_margin": "|b_bar|/b of MDDS/TDC, [1, 100]; absent: the controllers' default (shown)",
+            "pid_bandwidth_rad_s": "tuned PID pole omega, rad/s, in (0, 10000]; absent: the default (shown)",
             "a_1_s": "identified joint model b/(s(s+a)), 1/s: one number or [j1, j2, j3]; "
             "absent: the linearised model (deltaservo identify --write writes it)",
             "b_rad_s2_v": "rad/(s^2 V), with a_1_s",
@@ -94,8 +94,19 @@ COMMENTS: dict[str, tuple[str, dict[str, str]]] = {
     ),
 }
 
-#: shown (commented out) for the optional design keys
-_EXAMPLES = {"b_bar_margin": 3.0, "a_1_s": 53.4, "b_rad_s2_v": 49.8}
+
+def _examples() -> dict[str, float]:
+    """Shown, commented out, for the optional design keys: the defaults in force when absent
+    (read from their homes) or an example."""
+    from deltaservo.sim.controllers import B_BAR_MARGIN
+    from deltaservo.sim.project import default_pid_bandwidth
+
+    return {
+        "b_bar_margin": float(B_BAR_MARGIN),
+        "pid_bandwidth_rad_s": default_pid_bandwidth(),
+        "a_1_s": 53.4,
+        "b_rad_s2_v": 49.8,
+    }
 
 
 def _value(v: object) -> str:
@@ -111,6 +122,7 @@ def project_text() -> str:
     from deltaservo.sim.project import Project, as_tables
 
     tables = as_tables(Project())
+    examples = _examples()
     lines = [
         "# deltaservo project file: robot, FPGA build, controller design (docs/howto.md).",
         "# Every key holds its default; delete what you do not change. Every table and key is",
@@ -125,7 +137,7 @@ def project_text() -> str:
             if key in values:
                 lines.append(f"{key} = {_value(values[key])}".ljust(32) + f" # {text}")
             else:
-                lines.append(f"# {key} = {_value(_EXAMPLES[key])}".ljust(32) + f" # {text}")
+                lines.append(f"# {key} = {_value(examples[key])}".ljust(32) + f" # {text}")
     return "\n".join(lines) + "\n"
 
 
