@@ -208,6 +208,8 @@ class HdlModelPort:
         from deltaservo.hdl.model import ServoCoreModel  # the FPGA engineer's bit-true model
 
         self.regmap = regmap
+        if pwm_frequency_hz is None and regmap.has_pwm:  # the map's own PWM_TOP_CYCLES (round() inverts)
+            pwm_frequency_hz = regmap.clk_hz / (2 * regmap.definition("PWM_TOP_CYCLES").reset)
         pwm = {} if pwm_frequency_hz is None else {"pwm_frequency_hz": pwm_frequency_hz}
         self.model = ServoCoreModel(
             regmap.n_axes, regmap.clk_hz, regmap.output, sample_rate_hz=sample_rate_hz, **pwm

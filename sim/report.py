@@ -205,10 +205,12 @@ def format_design(params: RobotParams, design: dict[str, list[dict]]) -> str:
         for j, d in enumerate(joints, start=1):
             shown = _SHOWN.get(d["law"], ())
             consts = "  ".join(f"{k} = {d[k]:.6g}" for k in shown)
-            lines.append(
-                f"  {name:<13} joint {j}: a = {d['a_1_s']:.4g} 1/s, b = {d['b_rad_s2_v']:.4g} rad/(s^2 V)"
-                + (f"  {consts}" if consts else "")
+            model = (  # the paper's PID has fixed gains: its design model is unused
+                "the paper's gains"
+                if name == "pid-paper"
+                else f"a = {d['a_1_s']:.4g} 1/s, b = {d['b_rad_s2_v']:.4g} rad/(s^2 V)"
             )
+            lines.append(f"  {name:<13} joint {j}: {model}" + (f"  {consts}" if consts else ""))
     return "\n".join(lines)
 
 

@@ -168,6 +168,7 @@ def _run_staged(args, params, out, owns, work, progress, bar):
                     shutil.copy2(work / name, stage / "logs" / name)
         try:
             print(report.format_table([report.summarize(r, params)]))
+            print(f"(metrics over the simulated window, {r.t_s.size * params.control_period_s:g} s)")
         except ValueError:  # a window too short for the experiment's metrics (e.g. before the step)
             print(f"(no metrics for a {r.t_s.size}-sample window)")
         rate = m.cosim.loop_cycles / m.cosim.loop_wall_s if m.cosim.loop_wall_s else 0.0

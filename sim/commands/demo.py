@@ -61,6 +61,7 @@ def run(args) -> int:
     hdl_texts = render(**params.build.core_params(params.timing.control_rate_hz))  # last: it takes seconds
     cosim = not args.no_cosim and importlib.util.find_spec("deltaservo.sim.cosim.demo") is not None
 
+    print(report.format_design(params, report.design_record(params, controllers, "step")))
     with StagedOutput(out, list(PARTS)) as stage:
         _section("FPGA: Verilog and register map (deltaservo hdl generate)")
         (stage / "hdl").mkdir()

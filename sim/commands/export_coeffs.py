@@ -96,6 +96,18 @@ def render_files(args, params) -> tuple[dict[str, str], str]:
     return files, coeffs.report(sets)
 
 
+def _print_design(args, params) -> None:
+    """The project and the exported laws' design constants (``--c1`` in force), as experiment shows."""
+    import dataclasses
+
+    from deltaservo.sim import report
+
+    if args.c1 is not None:
+        params = dataclasses.replace(params, design=dataclasses.replace(params.design, c1_1_s=args.c1))
+    names = [LAWS[n][1] for n in (list(LAWS) if args.controller == "all" else [args.controller])]
+    print(report.format_design(params, report.design_record(params, names, "step")))
+
+
 def run(args) -> int:
     from pathlib import Path
 
@@ -105,6 +117,7 @@ def run(args) -> int:
     params = project_from_args(args)  # --project or --config (sim/project.py)
     check_output_folder(args.out)
     files, report = render_files(args, params)
+    _print_design(args, params)
     out = Path(args.out)
     with StagedOutput(out, list(files)) as stage:
         for name, text in files.items():

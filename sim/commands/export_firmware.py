@@ -60,6 +60,9 @@ def run(args) -> int:
         files = firmware_files(build_loop(EXPERIMENTS[args.experiment], args.controller, params))
     except ValueError as exc:  # unknown, without a fixed-point law, or not expressible in C
         raise ValueError(f"--controller {args.controller}: {exc}") from None
+    from deltaservo.sim import report
+
+    print(report.format_design(params, report.design_record(params, [args.controller], args.experiment)))
     out = Path(args.out)
     with StagedOutput(out, list(files)) as stage:  # all four files or none (as export-coeffs)
         for name, text in files.items():
