@@ -190,13 +190,9 @@ def _instrument_axes(axes: Sequence[AxisController[Any, Any]]) -> Instrument:
 def run_model(exp: Experiment, controller: str, params: RobotParams, progress=None) -> Run:
     """Run ``exp`` with ``controller`` on the bit-true backend (C28x at 150 MHz, the
     :mod:`deltaservo.hdl.model` FPGA, reference streamed from the host)."""
-    rate, pwm_hz = params.timing.control_rate_hz, build_of(params).pwm_hz
+    rate = params.timing.control_rate_hz
     return run_model_with(
-        exp,
-        controller,
-        params,
-        fpga_factory=lambda rm, pins: HdlModelPort(rm, pins, rate, pwm_hz),
-        progress=progress,
+        exp, controller, params, fpga_factory=lambda rm, pins: HdlModelPort(rm, pins, rate), progress=progress
     )
 
 

@@ -59,6 +59,7 @@ __all__ = [
     "as_tables",
     "changed_values",
     "project_record",
+    "register_exports",
 ]
 
 #: the bus kinds of hdl/top.py (not imported: it pulls in Amaranth)
@@ -270,6 +271,19 @@ def check_closed_loop_build(build: Build) -> None:
         )
     if build.bus != "wishbone":
         raise ParamsError(f"build.bus must be wishbone for the closed loop, not {build.bus!r}")
+
+
+def register_exports(params: RobotParams, fmt: str) -> dict[str, str]:
+    """The register map of ``params``' build as ``export-coeffs`` writes it beside the
+    coefficients: ``deltaservo_regs.h`` (``fmt`` "c") or ``regmap.json`` (the same text as
+    ``hdl generate``'s, from hdl/export.py)."""
+    from deltaservo.hdl import export
+
+    build = build_of(params) if isinstance(params, Project) else Build()
+    rm = build.register_map(params.timing.control_rate_hz)
+    if fmt == "c":
+        return {"deltaservo_regs.h": export.c_header(rm, build.bus)}
+    return {"regmap.json": export.json_map(rm, build.bus)}
 
 
 #: the tables a project file adds to a robot file

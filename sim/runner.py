@@ -249,12 +249,13 @@ def run_experiment(
         if stage is not None:
             for r in runs:
                 report.write_csv(r, stage / f"{r.controller}_{backend}.csv", velocity=velocity)
-            design = report.design_record(params, controllers, name, velocity)  # the project and designs
             report.write_json(
                 {
                     "experiment": name,
                     "backend": backend,
-                    **report.summary_header(params, design),
+                    **report.summary_header(  # the project and the designs, for the runs' estimator
+                        params, report.design_record(params, controllers, name, summaries[0].get("velocity"))
+                    ),
                     "runs": summaries,
                 },
                 stage / f"summary_{backend}.json",

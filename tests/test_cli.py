@@ -67,6 +67,7 @@ BAD_VALUES = {
     "identify --joint": (["identify", "--simulate", "--joint", "4"], ["--joint", "4"]),
     "identify --step-v": (["identify", "--simulate", "--step-v", "abc"], ["--step-v", "'abc'"]),
     "identify FILE.csv": (["identify", "missing.csv"], ["missing.csv"]),
+    "init FILE (exists)": (["init", "bad.toml"], ["bad.toml", "--force"]),
     "hdl generate --axes (not an integer)": (
         ["hdl", "generate", "--axes", "x", "-o", "o"],
         ["--axes", "'x'"],
@@ -89,7 +90,6 @@ BAD_VALUES = {
     "cosim NAME": (["cosim", "nosuch"], ["'nosuch'"]),
     "cosim --sim": (["cosim", "step", "--sim", "modelsim"], ["--sim", "'modelsim'"]),
     "cosim --config": (["cosim", "step", "--config", "missing.toml"], ["missing.toml"]),
-    "init FILE (exists)": (["init", "bad.toml"], ["bad.toml", "--force"]),
 }
 
 

@@ -94,7 +94,6 @@ def run(args) -> int:
 
     params = project_from_args(args)  # --project or --config (sim/project.py)
     duration_s = _validate(args, params)
-    print(report.format_design(params, report.design_record(params, [args.controller], args.name)))
     out = pathlib.Path(args.out) / args.name
     check_output_folder(out)
     owns = [
@@ -104,6 +103,7 @@ def run(args) -> int:
         *INTERNAL_FILES,
     ]  # internal files: left by older versions
     work = run_dir(f"{args.name}-{args.controller}")
+    print(report.format_design(params, report.design_record(params, [args.controller], args.name)))
     print(
         f"co-simulating {args.name}/{args.controller} on {args.sim}: {duration_s:g} s simulated, estimated "
         f"{estimate_wall_s(duration_s, args.sim):.0f} s after the build (log: {work / 'sim.log'}) ..."

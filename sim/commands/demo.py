@@ -36,6 +36,7 @@ def _section(title: str) -> None:
 
 
 def run(args) -> int:
+    import functools
     import importlib.util
     import pathlib
     import types
@@ -49,6 +50,7 @@ def run(args) -> int:
 
     # every stage's inputs are checked (and the small outputs rendered) before any work is done
     params = project_from_args(args)  # --project or --config (sim/project.py)
+    render = functools.partial(render, **params.build.core_params(params.timing.control_rate_hz))  # its build
     out = pathlib.Path(args.out)
     check_output_folder(out)
     coeff_files, coeff_report = export_coeffs.render_files(
@@ -58,7 +60,7 @@ def run(args) -> int:
     for backend in BACKENDS:
         for name in EXPERIMENT_NAMES:
             check_experiment(name, controllers, params, backend)
-    hdl_texts = render(**params.build.core_params(params.timing.control_rate_hz))  # last: it takes seconds
+    hdl_texts = render()  # last: it takes seconds
     cosim = not args.no_cosim and importlib.util.find_spec("deltaservo.sim.cosim.demo") is not None
 
     print(report.format_design(params, report.design_record(params, controllers, "step")))
@@ -87,6 +89,6 @@ def run(args) -> int:
             from deltaservo.sim.cosim import demo as cosim_demo
 
             _section("Co-simulation: generated Verilog + firmware model + robot")
-            cosim_demo.run(params, stage / "cosim")
+            cosim_demo.run(params, stage / "cosim", config=args.config)
     print(f"\nwrote {out}/")
     return 0

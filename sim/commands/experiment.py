@@ -49,7 +49,6 @@ def run(args) -> int:
 
     controllers = parse_controllers(args.controller)
     params = project_from_args(args)  # --project or --config (sim/project.py)
-    print(report.format_design(params, report.design_record(params, controllers, args.name, args.velocity)))
     _, summaries = run_experiment(
         args.name,
         controllers,
@@ -59,6 +58,7 @@ def run(args) -> int:
         plots=not args.no_plots,
         velocity=args.velocity,
     )
+    print(report.format_design(params, report.design_record(params, controllers, args.name, args.velocity)))
     print(report.format_table(summaries))
     print(f"wrote {args.out}/{args.name}/")
     return 0

@@ -76,23 +76,18 @@ def render_files(args, params) -> tuple[dict[str, str], str]:
     from deltaservo.common import require_number
     from deltaservo.dsp import cheader, coeffs
     from deltaservo.hdl import export
-    from deltaservo.sim.project import build_of
+    from deltaservo.hdl.regmap import build_register_map
+    from deltaservo.sim.project import register_exports
 
     if args.c1 is not None:
         require_number("--c1", args.c1, 0, params.timing.control_rate_hz, lo_open=True, hi_open=True)
     sets = _sets(args, params)
-    build = build_of(params)  # the project's FPGA build: the header of the Verilog hdl generate writes
-    rm = build.register_map(params.timing.control_rate_hz)
+    rm = build_register_map(3, sample_rate_hz=float(params.timing.control_rate_hz))
     if args.format == "c":
-        files = {
-            "deltaservo_coeffs.h": cheader.c_header(sets),
-            "deltaservo_regs.h": export.c_header(rm, build.bus),
-        }
+        files = {"deltaservo_coeffs.h": cheader.c_header(sets), "deltaservo_regs.h": export.c_header(rm)}
     else:
-        files = {
-            "deltaservo_coeffs.json": cheader.json_text(sets),
-            "regmap.json": export.json_map(rm, build.bus),
-        }
+        files = {"deltaservo_coeffs.json": cheader.json_text(sets), "regmap.json": export.json_map(rm)}
+    files.update(register_exports(params, args.format))  # the project's build: hdl generate's header
     return files, coeffs.report(sets)
 
 

@@ -91,15 +91,15 @@ def _experiment(name: str, duration_s: float | None):
     return exp
 
 
-def _params(config: str | None, project: dict | None = None):
-    """The robot of a job: ``project`` (a project's values, ``sim.project.as_tables``) if given,
-    else the robot file ``config`` (None: the defaults)."""
+def _params(config: str | dict | None):
+    """The robot of a job's ``config``: a robot file, a project's values (``sim.project.as_tables``,
+    what :func:`run_cosim` sends for a ``project``) or None (the defaults)."""
     from deltaservo.sim.params import RobotParams, load_params
 
-    if project is not None:
+    if isinstance(config, dict):
         from deltaservo.sim.project import project_from_data
 
-        return project_from_data(project)
+        return project_from_data(config)
     return load_params(config) if config else RobotParams()
 
 
@@ -121,7 +121,7 @@ def loop_setup(job: dict):
     return model_loop.build_loop(
         _experiment(job["experiment"], job.get("duration_s")),
         job["controller"],
-        _params(job.get("config"), job.get("project")),
+        _params(job.get("config")),
         regmap=regmap,
         filter_cycles=job.get("filter_cycles", 3),
         apply_delay_cycles=job.get("apply_delay_cycles", model_loop.DEFAULT_APPLY_DELAY_CYCLES),
@@ -352,13 +352,13 @@ def run_cosim(
     simulator: str = "icarus",
     duration_s: float | None = None,
     config: str | None = None,
+    project=None,
     out_dir=None,
     waves: bool = False,
     fault: dict | None = None,
     cache_dir=None,
     progress=None,
     pgo: bool = True,
-    project=None,
     **loop_options,
 ):
     """Run ``experiment`` with ``controller`` in co-simulation and return its
@@ -413,8 +413,11 @@ def run_cosim(
         "experiment": experiment,
         "controller": controller,
         "duration_s": duration_s,
-        "config": str(Path(config).absolute()) if config else None,
-        "project": as_tables(project) if project is not None else None,
+        "config": as_tables(project)
+        if project is not None
+        else str(Path(config).absolute())
+        if config
+        else None,
         "fault": fault,
         **loop_options,
     }

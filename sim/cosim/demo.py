@@ -40,11 +40,11 @@ def run(params, out_dir, config: str | None = None) -> bool:
         r = run_cosim(
             "trajectory",
             "mdds",
+            project=params if isinstance(params, Project) else None,  # its build and design
             simulator="verilator",
             duration_s=DEMO_WINDOW_S,
             config=config,
             out_dir=work,
-            project=params if isinstance(params, Project) else None,  # its build and design
         )
     except CosimError as exc:  # one line (the run folder with its log stays)
         raise CosimFailed(str(exc)) from None
