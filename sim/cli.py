@@ -23,13 +23,13 @@ __all__ = ["main", "build_parser", "COMMANDS", "CommandLoadError"]
 #: subcommand name -> module under deltaservo.sim.commands
 COMMANDS = {
     "demo": "demo",
+    "init": "init",
     "experiment": "experiment",
     "identify": "identify",
     "hdl": "hdl",
     "export-coeffs": "export_coeffs",
     "export-firmware": "export_firmware",
     "cosim": "cosim",
-    "init": "init",
 }
 
 

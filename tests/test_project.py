@@ -199,9 +199,10 @@ def test_identify_write_loads_as_a_project_whose_design_has_the_identified_a_and
         assert joint["a_1_s"] == pytest.approx(a_printed, abs=5e-4)
         assert joint["b_rad_s2_v"] == pytest.approx(b_printed, abs=5e-4)
     mdds = controllers.build("mdds", EXPERIMENTS["step"], p)[0].params
-    assert mdds.a_1_s == design["mdds"][0]["a_1_s"] and mdds.b_bar == pytest.approx(
-        -controllers.B_BAR_MARGIN * b_printed, abs=5e-3
-    )
+    default = controllers.build("mdds", EXPERIMENTS["step"], Project())[0].params  # the same margin |b̄|/b
+    b_linear = design_record(Project(), ["mdds"], "step")["mdds"][0]["b_rad_s2_v"]
+    assert mdds.a_1_s == design["mdds"][0]["a_1_s"]
+    assert mdds.b_bar / b_printed == pytest.approx(default.b_bar / b_linear, rel=1e-4)
 
 
 def test_design_keys_change_the_laws_and_the_summary_records_them(tmp_path, capsys):

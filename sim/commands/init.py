@@ -85,7 +85,7 @@ COMMENTS: dict[str, tuple[str, dict[str, str]]] = {
         "controller design constants (docs/control.md)",
         {
             "c1_1_s": "MDDS/TDC manifold slope c1, 1/s, in (0, control_rate_hz)",
-            "b_bar_margin": "|b_bar|/b of MDDS/TDC, [1, 100]; absent: the controllers' default (shown)",
+            "b_bar_margin": "|b_bar|/b of MDDS/TDC, [1, 100]; absent: the controllers' (per estimator)",
             "pid_bandwidth_rad_s": "tuned PID pole omega, rad/s, in (0, 10000]; absent: the default (shown)",
             "a_1_s": "identified joint model b/(s(s+a)), 1/s: one number or [j1, j2, j3]; "
             "absent: the linearised model (deltaservo identify --write writes it)",
@@ -96,13 +96,12 @@ COMMENTS: dict[str, tuple[str, dict[str, str]]] = {
 
 
 def _examples() -> dict[str, float]:
-    """Shown, commented out, for the optional design keys: the defaults in force when absent
-    (read from their homes) or an example."""
-    from deltaservo.sim.controllers import B_BAR_MARGIN
+    """Shown, commented out, for the optional design keys: the PID's default bandwidth (read from
+    its home), examples for the others (the b̄ margin's default depends on the estimator)."""
     from deltaservo.sim.project import default_pid_bandwidth
 
     return {
-        "b_bar_margin": float(B_BAR_MARGIN),
+        "b_bar_margin": 3.0,
         "pid_bandwidth_rad_s": default_pid_bandwidth(),
         "a_1_s": 53.4,
         "b_rad_s2_v": 49.8,
