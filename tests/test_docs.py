@@ -109,17 +109,27 @@ def test_the_howto_latency_table_is_the_one_the_constants_give():
 
 
 @pytest.mark.parametrize("clk_hz", [50_000_000, 100_000_000])
-def test_the_model_backend_observes_the_dac_latency_of_the_table(clk_hz):
-    """The LDAC cycles of a model-backend run, strobe by strobe, against sim/latency.py."""
+def test_the_model_backend_observes_the_latencies_of_the_table(clk_hz):
+    """The LDAC cycles of a model-backend run, strobe by strobe, equal sim/latency.py's figure;
+    the PWM's compare loads fall inside its range, at the 5034 clocks docs/howto.md states."""
     import dataclasses
 
     from deltaservo.sim.experiments import EXPERIMENTS
     from deltaservo.sim.latency import latency
-    from deltaservo.sim.model_loop import DEFAULT_APPLY_DELAY_CYCLES, run_model
+    from deltaservo.sim.model_loop import DEFAULT_APPLY_DELAY_CYCLES, HdlModelPort, run_model_with
     from deltaservo.sim.project import project_from_data
 
     p = project_from_data({"build": {"clk_hz": clk_hz}})
-    r = run_model(dataclasses.replace(EXPERIMENTS["trajectory"], duration_s=0.003), "mdds", p)
-    period = clk_hz // p.timing.control_rate_hz
-    seen = {(c - r.meta.t0_cycles) % period for c in r.meta.ldac_cycles if c > r.meta.t0_cycles}
-    assert seen == {latency(p.build, 1000.0, DEFAULT_APPLY_DELAY_CYCLES).dac_ldac_cycles}
+    ports = []
+
+    def port(rm, pins):
+        ports.append(HdlModelPort(rm, pins, 1000))
+        return ports[-1]
+
+    exp = dataclasses.replace(EXPERIMENTS["trajectory"], duration_s=0.003)
+    r = run_model_with(exp, "mdds", p, fpga_factory=port)
+    t0, period = r.meta.t0_cycles, clk_hz // p.timing.control_rate_hz
+    lat = latency(p.build, 1000.0, DEFAULT_APPLY_DELAY_CYCLES)
+    assert {(c - t0) % period for c in r.meta.ldac_cycles if c > t0} == {lat.dac_ldac_cycles}
+    loads = {(ld.cycle - t0) % period for ld in ports[0].model.pwm_loads if ld.cycle > t0 + period}
+    assert loads == {5034} and lat.pwm_min_cycles <= 5034 <= lat.pwm_max_cycles
