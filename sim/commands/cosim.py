@@ -62,11 +62,12 @@ def add_arguments(parser):
     )
 
 
-def estimate_wall_s(duration_s: float, simulator: str) -> float:
-    """Rough wall time of the simulated window (the build comes on top, once)."""
+def estimate_wall_s(duration_s: float, simulator: str, clk_hz: int | None = None) -> float:
+    """Rough wall time of the simulated window at ``clk_hz`` (default: the default build's clock;
+    the build comes on top, once)."""
     from deltaservo.hdl.regmap import DEFAULT_CLK_HZ
 
-    return duration_s * DEFAULT_CLK_HZ / _CYCLES_PER_S[simulator]
+    return duration_s * (clk_hz or DEFAULT_CLK_HZ) / _CYCLES_PER_S[simulator]
 
 
 def _validate(args, params):
@@ -106,7 +107,8 @@ def run(args) -> int:
     print(report.format_design(params, report.design_record(params, [args.controller], args.name)))
     print(
         f"co-simulating {args.name}/{args.controller} on {args.sim}: {duration_s:g} s simulated, estimated "
-        f"{estimate_wall_s(duration_s, args.sim):.0f} s after the build (log: {work / 'sim.log'}) ..."
+        f"{estimate_wall_s(duration_s, args.sim, params.build.clk_hz):.0f} s after the build "
+        f"(log: {work / 'sim.log'}) ..."
     )
     bar = None
     progress = None
