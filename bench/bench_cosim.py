@@ -26,6 +26,7 @@ import time
 
 import numpy as np
 
+from deltaservo.sim.controllers import DEFAULT_ESTIMATOR
 from deltaservo.sim.cosim.build import SIMULATORS, BuildConfig, build
 from deltaservo.sim.cosim.closed_loop import run_cosim
 from deltaservo.sim.results import BitTrueMeta
@@ -77,6 +78,7 @@ def fast_vs_naive(sim: str, window_s: float, tmp: str) -> None:
         "duration_s": window_s,
         "config": None,
         "fault": None,
+        "velocity": DEFAULT_ESTIMATOR,  # the estimator run_cosim ran
     }
     t = time.perf_counter()
     naive = nb.run("deltaservo.sim.cosim.naive", f"{tmp}/naive-{sim}", job)

@@ -18,9 +18,7 @@ the paper's section 3.1 recovers (``tests/test_identify.py`` shows it does).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
-from contextvars import ContextVar
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
@@ -40,7 +38,6 @@ __all__ = [
     "build",
     "MDDS_C1_1_S",
     "DEFAULT_ESTIMATOR",
-    "velocity_estimator",
 ]
 
 #: The paper's manifold slope (Table 2: c1 = c2 = c3 = 20).
@@ -127,40 +124,27 @@ CONTROLLERS: dict[str, LawFactory] = {
 }
 
 
-# --- estimator switch (issue 12): until the loops take an estimator argument, the estimator
-# of every law built inside ``with velocity_estimator("mt"):`` is that one (default backdiff).
-_ESTIMATOR: ContextVar[str] = ContextVar("deltaservo_estimator", default=DEFAULT_ESTIMATOR)
-
-
-@contextmanager
-def velocity_estimator(name: str) -> Iterator[str]:
-    """Within the block, :func:`build` without ``estimator`` uses ``name`` (a name of
-    :data:`deltaservo.dsp.measure.ESTIMATORS`). In this process only: the co-simulation's
-    firmware model runs in the simulator's process and does not see it."""
-    token = _ESTIMATOR.set(name)
-    try:
-        yield name
-    finally:
-        _ESTIMATOR.reset(token)
-
-
 def build(
-    name: str, exp: Experiment, params: RobotParams, theta0_rad=(0.0, 0.0, 0.0), estimator: str | None = None
+    name: str,
+    exp: Experiment,
+    params: RobotParams,
+    theta0_rad=(0.0, 0.0, 0.0),
+    *,
+    estimator: str = DEFAULT_ESTIMATOR,
 ) -> list[JointLaw[Any, Any]]:
     """One law per joint for controller ``name``, designed on the model at ``theta0_rad``, fed by
-    the float estimator ``estimator`` (a name of :data:`deltaservo.dsp.measure.ESTIMATORS`;
-    None: the :func:`velocity_estimator` in force, backdiff by default)."""
+    the float estimator ``estimator`` (a name of :data:`deltaservo.dsp.measure.ESTIMATORS`; the
+    bit-true backends run the fixed-point estimator of the same name)."""
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}")
     a, b = _design_model(exp, params, theta0_rad)
-    est = estimator if estimator is not None else _ESTIMATOR.get()
     return [
         CONTROLLERS[name](
             exp,
             params,
             float(a[j]),
             float(b[j]),
-            float_estimator(est, params.control_period_s, counts_per_rad=params.counts_per_rad),
+            float_estimator(estimator, params.control_period_s, counts_per_rad=params.counts_per_rad),
         )
         for j in range(3)
     ]

@@ -44,18 +44,25 @@ def float_control(laws: list[controllers.JointLaw], ref: ReferenceTrack, counts_
 
 
 def run_float(
-    exp: Experiment, controller: str, params: RobotParams, progress=None, delay_plant_steps: int = 0
+    exp: Experiment,
+    controller: str,
+    params: RobotParams,
+    progress=None,
+    delay_plant_steps: int = 0,
+    *,
+    estimator: str = controllers.DEFAULT_ESTIMATOR,
 ) -> Run:
     """Run ``exp`` with ``controller`` (a name of :data:`controllers.CONTROLLERS`) on the float backend.
 
     ``delay_plant_steps``: 0 .. plant steps per sample, the latency from sample to plant.
+    ``estimator``: the laws' velocity estimator (a name of ``dsp.measure.ESTIMATORS``).
     ``progress``, if given, is called with the number of samples done every 100 samples.
     """
     s = Schedule.build(exp, params)
     backend = FloatBackend(
         s.plant, params.timing.plant_steps_per_control, delay_plant_steps, s.encoder_counts
     )
-    laws = controllers.build(controller, exp, params, s.ref.theta0_rad)
+    laws = controllers.build(controller, exp, params, s.ref.theta0_rad, estimator=estimator)
     log = backend.run(s.n_samples, float_control(laws, s.ref, params.counts_per_rad), progress)
     name = "float" if delay_plant_steps == 0 else f"float+{delay_plant_steps}step"
     return s.run(

@@ -66,6 +66,7 @@ __all__ = [
     "FpgaPort",
     "ModelLoopError",
     "build_axis_controllers",
+    "default_edge_timing",
     "build_loop",
     "run_model",
     "run_model_with",
@@ -133,18 +134,22 @@ def build_axis_controllers(
     laws: Sequence[LawFactory] | None = None,
     target: Target = C28X_150MHZ,
     timing: EdgeTiming | None = None,
+    *,
+    estimator: str = controllers.DEFAULT_ESTIMATOR,
 ) -> tuple[list[AxisController[Any, Any]], ReferenceTrack]:
     """Per axis the bit-true estimator and law for ``controller`` (a name of
     :data:`controllers.CONTROLLERS`), at rest at ``counts0``, and the reference track. The
-    estimator is the fixed-point one of the float design's estimator name; ``laws``: optional
+    estimator is the fixed-point one named ``estimator`` (a name of
+    :data:`deltaservo.dsp.measure.ESTIMATORS`; the float design is built with the float one of
+    that name); ``laws``: optional
     per-axis factories replacing the qmdds/qpid choice (tests inject fakes). ``target`` is
     accepted for the callers' symmetry; the firmware computes the cycles on its own target.
     ``timing``: the FPGA's edge timing, for an estimator that reads it (``mt``); None: the
     default build's (clock, FILTER_CYCLES reset value, the robot's control rate)."""
     if timing is None:
-        timing = _default_edge_timing(params)
+        timing = default_edge_timing(params)
     ref = reference_track(exp, params)
-    designs = controllers.build(controller, exp, params, ref.theta0_rad)
+    designs = controllers.build(controller, exp, params, ref.theta0_rad, estimator=estimator)
     axes: list[AxisController[Any, Any]] = []
     for j, design in enumerate(designs):
         formats = fixed_estimator(design.estimator.name, timing=timing).formats
@@ -155,7 +160,9 @@ def build_axis_controllers(
     return axes, ref
 
 
-def _default_edge_timing(params: RobotParams) -> EdgeTiming:
+def default_edge_timing(params: RobotParams) -> EdgeTiming:
+    """The edge timing of the default FPGA build (its clock, FILTER_CYCLES' reset value) at the
+    robot's control rate: what ``mt`` reads on the model backend, and ``export-coeffs`` exports."""
     rm = build_register_map()
     return EdgeTiming(
         rm.clk_hz // params.timing.control_rate_hz,
@@ -185,12 +192,25 @@ def _instrument_axes(axes: Sequence[AxisController[Any, Any]]) -> Instrument:
     return inst
 
 
-def run_model(exp: Experiment, controller: str, params: RobotParams, progress=None) -> Run:
+def run_model(
+    exp: Experiment,
+    controller: str,
+    params: RobotParams,
+    progress=None,
+    *,
+    estimator: str = controllers.DEFAULT_ESTIMATOR,
+) -> Run:
     """Run ``exp`` with ``controller`` on the bit-true backend (C28x at 150 MHz, the
-    :mod:`deltaservo.hdl.model` FPGA, reference streamed from the host)."""
+    :mod:`deltaservo.hdl.model` FPGA, reference streamed from the host), every axis measured by
+    the bit-true ``estimator`` (a name of :data:`deltaservo.dsp.measure.ESTIMATORS`)."""
     rate = params.timing.control_rate_hz
     return run_model_with(
-        exp, controller, params, fpga_factory=lambda rm, pins: HdlModelPort(rm, pins, rate), progress=progress
+        exp,
+        controller,
+        params,
+        fpga_factory=lambda rm, pins: HdlModelPort(rm, pins, rate),
+        progress=progress,
+        estimator=estimator,
     )
 
 
@@ -274,6 +294,7 @@ def build_loop(
     strict: bool = False,
     instrument: bool = False,
     isr_extra_dsp_cycles=None,
+    estimator: str = controllers.DEFAULT_ESTIMATOR,
 ) -> BitTrueLoop:
     """The objects of one bit-true run, built once for the model backend and the co-simulation
     (options as in :func:`run_model_with`; ``regmap``: the FPGA build's map, default a 3-axis DAC
@@ -294,7 +315,9 @@ def build_loop(
     counts = list(schedule.counts0)
     enc_status = regmap.definition("ENC_STATUS").field("direction").lsb
     timing = EdgeTiming(tb.sample_period_cycles, min_edge_cycles(filter_cycles), enc_status)
-    axes, ref = build_axis_controllers(controller, exp, params, counts, modules, target, timing)
+    axes, ref = build_axis_controllers(
+        controller, exp, params, counts, modules, target, timing, estimator=estimator
+    )
     samples = _host_samples(axes, ref)
     inst = _instrument_axes(axes) if instrument else None
     source = StreamedReference(samples) if reference_source == "stream" else StoredReference(samples)
@@ -334,9 +357,12 @@ def run_model_with(
     hooks: LoopHooks | None = None,
     loop_hook=None,
     backend: str = "model",
+    estimator: str = controllers.DEFAULT_ESTIMATOR,
 ) -> Run:
     """The bit-true loop with every part chosen: ``fpga_factory(regmap, start_pins) -> FpgaPort``;
-    ``target`` the DSP; ``reference_source`` "stream" (host link) or "stored" (DSP RAM);
+    ``target`` the DSP; ``estimator`` the axes' bit-true velocity estimator (a name of
+    :data:`deltaservo.dsp.measure.ESTIMATORS`; the firmware reads the registers it declares);
+    ``reference_source`` "stream" (host link) or "stored" (DSP RAM);
     ``stop_after_strobes``: the firmware stops servicing interrupts after that many (watchdog
     test; :class:`~deltaservo.sim.bittrue.StopAfterStrobes`, or any ``hooks``);
     ``isr_extra_dsp_cycles``: strobe -> extra DSP cycles of that interrupt (a missed deadline, see
@@ -359,6 +385,7 @@ def run_model_with(
         strict=strict,
         instrument=instrument,
         isr_extra_dsp_cycles=isr_extra_dsp_cycles,
+        estimator=estimator,
     )
     if loop_hook is not None:
         loop_hook(loop)
@@ -432,11 +459,24 @@ def run_model_with(
 
 
 def run_float_delayed(
-    exp: Experiment, controller: str, params: RobotParams, delay_plant_steps: int = 1, progress=None
+    exp: Experiment,
+    controller: str,
+    params: RobotParams,
+    delay_plant_steps: int = 1,
+    progress=None,
+    *,
+    estimator: str = controllers.DEFAULT_ESTIMATOR,
 ) -> Run:
     """The float loop (:func:`deltaservo.sim.loop.run_float`) with the bit-true loop's latency:
     each command reaches the plant ``delay_plant_steps`` plant steps after its sample."""
     try:
-        return run_float(exp, controller, params, progress=progress, delay_plant_steps=delay_plant_steps)
+        return run_float(
+            exp,
+            controller,
+            params,
+            progress=progress,
+            delay_plant_steps=delay_plant_steps,
+            estimator=estimator,
+        )
     except ValueError as exc:
         raise ModelLoopError(str(exc)) from None

@@ -29,6 +29,7 @@ from typing import Any
 
 from deltaservo.dsp.measure import QMeasurement
 from deltaservo.firmware_model import firmware_c
+from deltaservo.sim.controllers import DEFAULT_ESTIMATOR
 from deltaservo.sim.sil import CompiledEstimator, CompiledLaw, firmware_files
 
 __all__ = [
@@ -324,10 +325,18 @@ def install(loop: Any, count: bool = True) -> PilFirmware:
 
 
 def run_pil(
-    exp: Any, controller: str, params: Any, progress: Any = None, on_firmware: Any = None, **options: Any
+    exp: Any,
+    controller: str,
+    params: Any,
+    progress: Any = None,
+    on_firmware: Any = None,
+    *,
+    estimator: str = DEFAULT_ESTIMATOR,
+    **options: Any,
 ) -> Any:
     """Run ``exp`` as ``--backend model`` does, the estimators and laws on the emulated
-    Cortex-M4; ``on_firmware(pil)`` receives the :class:`PilFirmware` (instruction counts).
+    Cortex-M4; ``on_firmware(pil)`` receives the :class:`PilFirmware` (instruction counts);
+    ``estimator``: the axes' velocity estimator (a name of ``dsp.measure.ESTIMATORS``).
     Returns the :class:`~deltaservo.sim.results.Run` with ``backend="pil"``."""
     from deltaservo.sim.model_loop import HdlModelPort, run_model_with
 
@@ -347,6 +356,7 @@ def run_pil(
         progress=progress,
         loop_hook=hook,
         backend="pil",
+        estimator=estimator,
         **options,
     )
 

@@ -15,6 +15,7 @@ import time
 
 from deltaservo.common import StagedOutput, check_output_folder
 from deltaservo.sim import report
+from deltaservo.sim.controllers import DEFAULT_ESTIMATOR
 from deltaservo.sim.experiments import EXPERIMENTS, Run
 from deltaservo.sim.params import RobotParams
 
@@ -26,6 +27,8 @@ __all__ = [
     "parse_controllers",
     "check_backend",
     "check_experiment",
+    "check_velocity",
+    "add_velocity_argument",
     "result_set",
     "estimate_wall_s",
 ]
@@ -97,11 +100,17 @@ def check_backend(backend: str, params: RobotParams) -> None:
 
 
 def check_experiment(
-    name: str, controllers: list[str], params: RobotParams, backend: str, velocity: str | None = None
+    name: str,
+    controllers: list[str],
+    params: RobotParams,
+    backend: str,
+    *,
+    estimator: str = DEFAULT_ESTIMATOR,
 ) -> None:
     """Everything a run of ``name`` needs, checked before the first run starts (one-line
-    ValueError): known experiment, controllers and backend, a reachable reference, a stable plant,
-    and every controller's design (on the model backend also its fixed-point coefficients)."""
+    ValueError): known experiment, controllers and backend, an estimator the backend runs
+    (:func:`check_velocity`), a reachable reference, a stable plant, and every controller's
+    design (on the model backend also its fixed-point coefficients)."""
     from deltaservo.sim import controllers as ctl
     from deltaservo.sim.experiments import reference_track
     from deltaservo.sim.plant import DeltaPlant
@@ -110,17 +119,16 @@ def check_experiment(
         raise ValueError(f"unknown experiment {name!r}; choose from {', '.join(EXPERIMENTS)}")
     validate_controllers(controllers)
     check_backend(backend, params)
-    _check_velocity(velocity, backend)
+    check_velocity(estimator, backend)
     exp = EXPERIMENTS[name]
     ref = reference_track(exp, params)
     counts = list(DeltaPlant(params, theta0_rad=ref.theta0_rad).encoder_counts())
-    with _estimator(velocity):
-        for c in controllers:
-            ctl.build(c, exp, params, ref.theta0_rad)
-            if backend in ("model", "sil", "pil"):
-                from deltaservo.sim.model_loop import build_axis_controllers
+    for c in controllers:
+        ctl.build(c, exp, params, ref.theta0_rad, estimator=estimator)
+        if backend in ("model", "sil", "pil"):
+            from deltaservo.sim.model_loop import build_axis_controllers
 
-                build_axis_controllers(c, exp, params, counts)
+            build_axis_controllers(c, exp, params, counts, estimator=estimator)
 
 
 def result_set(backend: str) -> list[str]:
@@ -134,13 +142,28 @@ def estimate_wall_s(name: str, n_controllers: int, params: RobotParams, backend:
     return n_controllers * steps * _STEP_COST_S.get(backend, _STEP_COST_S["model"])
 
 
-def _check_velocity(velocity: str | None, backend: str) -> None:
-    """A one-line ValueError naming ``--velocity`` unless the backend can run that estimator."""
+def add_velocity_argument(parser, recorded: str = 'in the CSV and the summary JSON as "velocity"') -> None:
+    """The ``--velocity`` option of ``experiment``, ``cosim`` and ``demo``: the estimator of every
+    law (``dest="velocity"``, default :data:`~deltaservo.sim.controllers.DEFAULT_ESTIMATOR`);
+    ``recorded`` says where the command writes it."""
     from deltaservo.dsp.measure import ESTIMATORS
 
-    if velocity is None:
-        return
-    if velocity not in ESTIMATORS:
+    parser.add_argument(
+        "--velocity",
+        choices=list(ESTIMATORS),
+        default=DEFAULT_ESTIMATOR,
+        help="velocity estimator of every law: backdiff (backward difference of the counts), mt "
+        "(M/T method on the FPGA's edge timing) or mtdiff (mt's interpolated position, "
+        f"differenced); default: %(default)s; recorded {recorded} (docs/control.md)",
+    )
+
+
+def check_velocity(velocity: str, backend: str) -> None:
+    """A one-line ValueError naming ``--velocity`` unless ``velocity`` is an estimator (a name of
+    ``dsp.measure.ESTIMATORS``) the backend can run ("cosim" runs every one the model does)."""
+    from deltaservo.dsp.measure import ESTIMATORS
+
+    if not isinstance(velocity, str) or velocity not in ESTIMATORS:
         raise ValueError(f"--velocity must be one of {', '.join(ESTIMATORS)}, not {velocity!r}")
     if velocity in ("mt", "mtdiff") and backend == "float":
         raise ValueError(
@@ -152,13 +175,6 @@ def _check_velocity(velocity: str | None, backend: str) -> None:
             f"--velocity {velocity} cannot run on the {backend} backend: the C generator "
             "translates only the backdiff estimator (docs/firmware-c.md)"
         )
-
-
-def _estimator(velocity: str | None):
-    """The context that makes every law use ``velocity`` (None: the default, nothing to enter)."""
-    from deltaservo.sim.controllers import velocity_estimator
-
-    return velocity_estimator(velocity) if velocity else contextlib.nullcontext()
 
 
 def _runner(backend: str):
@@ -189,7 +205,8 @@ def run_experiment(
     out_dir: pathlib.Path | None = None,
     plots: bool = True,
     progress: bool = True,
-    velocity: str | None = None,
+    *,
+    estimator: str = DEFAULT_ESTIMATOR,
 ) -> tuple[list[Run], list[dict]]:
     """Run experiment ``name`` once per controller; write CSV, JSON and PNGs under ``out_dir/name``.
 
@@ -197,11 +214,11 @@ def run_experiment(
     done, and then this backend's result set in ``out_dir/name`` is replaced as a whole
     (:func:`result_set`). A failure or Ctrl-C leaves ``out_dir`` as it was.
 
-    ``velocity``: the laws' estimator (a name of ``dsp.measure.ESTIMATORS``), recorded as
-    "velocity" in each summary run entry and as a CSV column; None: backdiff, not recorded (the
-    outputs stay those from before the option).
+    ``estimator``: every law's velocity estimator (a name of ``dsp.measure.ESTIMATORS``, passed
+    to the backend's runner), recorded as "velocity" in each summary run entry and as the CSV's
+    last column.
     """
-    check_experiment(name, controllers, params, backend, velocity)
+    check_experiment(name, controllers, params, backend, estimator=estimator)
     run = _runner(backend)
     exp = EXPERIMENTS[name]
     folder = pathlib.Path(out_dir) / name if out_dir is not None else None
@@ -224,17 +241,14 @@ def run_experiment(
         for i, ctrl in enumerate(controllers, start=1):
             n = int(round(exp.duration_s * params.timing.control_rate_hz))
             # a bar only on a terminal: in a log it is a wall of carriage returns
-            with (
-                tqdm(
-                    total=n,
-                    desc=f"{name}/{ctrl}/{backend}",
-                    unit="sample",
-                    disable=not (progress and sys.stderr.isatty()),
-                    leave=False,
-                ) as bar,
-                _estimator(velocity),
-            ):
-                r = run(exp, ctrl, params, progress=bar.update)
+            with tqdm(
+                total=n,
+                desc=f"{name}/{ctrl}/{backend}",
+                unit="sample",
+                disable=not (progress and sys.stderr.isatty()),
+                leave=False,
+            ) as bar:
+                r = run(exp, ctrl, params, progress=bar.update, estimator=estimator)
             if long_run:
                 print(
                     f"  {name}/{ctrl}/{backend} done ({i} of {len(controllers)}, "
@@ -242,12 +256,10 @@ def run_experiment(
                     file=sys.stderr,
                 )
             runs.append(r)
-            summaries.append(report.summarize(r, params))
-            if velocity:
-                summaries[-1]["velocity"] = velocity
+            summaries.append(report.summarize(r, params) | {"velocity": estimator})
         if stage is not None:
             for r in runs:
-                report.write_csv(r, stage / f"{r.controller}_{backend}.csv", velocity=velocity)
+                report.write_csv(r, stage / f"{r.controller}_{backend}.csv", velocity=estimator)
             report.write_json(
                 {"experiment": name, "backend": backend, "runs": summaries}, stage / f"summary_{backend}.json"
             )

@@ -26,6 +26,7 @@ from typing import Any
 from deltaservo.dsp.measure import QMeasurement
 from deltaservo.firmware_model import firmware_c
 from deltaservo.hdl import export
+from deltaservo.sim.controllers import DEFAULT_ESTIMATOR
 
 __all__ = ["SilError", "CFLAGS", "check_tools", "compile_library", "SilFirmware", "install", "run_sil"]
 
@@ -191,10 +192,20 @@ def install(loop: Any) -> SilFirmware:
     return sil
 
 
-def run_sil(exp: Any, controller: str, params: Any, progress: Any = None, **options: Any) -> Any:
+def run_sil(
+    exp: Any,
+    controller: str,
+    params: Any,
+    progress: Any = None,
+    *,
+    estimator: str = DEFAULT_ESTIMATOR,
+    **options: Any,
+) -> Any:
     """Run ``exp`` with ``controller`` as ``--backend model`` does, the estimators and laws in the
-    compiled C. ``options``: those of :func:`~deltaservo.sim.model_loop.run_model_with`. Returns
-    the :class:`~deltaservo.sim.results.Run` with ``backend="sil"``."""
+    compiled C. ``estimator``: the axes' velocity estimator (a name of
+    ``dsp.measure.ESTIMATORS``); ``options``: those of
+    :func:`~deltaservo.sim.model_loop.run_model_with`. Returns the
+    :class:`~deltaservo.sim.results.Run` with ``backend="sil"``."""
     from deltaservo.sim.model_loop import HdlModelPort, run_model_with
 
     rate = params.timing.control_rate_hz
@@ -207,5 +218,6 @@ def run_sil(exp: Any, controller: str, params: Any, progress: Any = None, **opti
         progress=progress,
         loop_hook=lambda loop: keep.append(install(loop)),
         backend="sil",
+        estimator=estimator,
         **options,
     )

@@ -402,21 +402,18 @@ def test_c28x_cost_of_mt_uses_the_iqmath_division():
 
 @pytest.mark.parametrize("controller", ["mdds", "pid-tuned"])
 def test_isr_with_mt_on_every_axis_stays_within_1000_c28x_cycles_and_its_deadlines(controller):
-    from deltaservo.sim import controllers
     from deltaservo.sim.experiments import EXPERIMENTS
     from deltaservo.sim.model_loop import run_model
     from deltaservo.sim.params import RobotParams
 
     exp = dataclasses.replace(EXPERIMENTS["trajectory"], duration_s=0.1)
-    with controllers.velocity_estimator("mt"):
-        r = run_model(exp, controller, RobotParams())
+    r = run_model(exp, controller, RobotParams(), estimator="mt")
     cycles = r.meta.dsp_cycles.tolist()
     assert max(cycles) <= 1000
     assert r.meta.missed_deadlines == []
     # against backdiff: every interrupt pays three mt steps instead of backdiff's and six more
     # bus reads (EDGE_AGE_CYCLES, ENC_STATUS per axis), stalls on top
-    with controllers.velocity_estimator("backdiff"):
-        r0 = run_model(exp, controller, RobotParams())
+    r0 = run_model(exp, controller, RobotParams(), estimator="backdiff")
     extra = 3 * (
         QMT(TIMING).step_cycles(C28X_150MHZ) - (3 if controller == "mdds" else 2)
     ) + 6 * C28X_150MHZ.cost("xbus_read")
@@ -441,7 +438,7 @@ def test_experiment_velocity_mt_runs_the_model_backend_on_mt_and_records_it(tmp_
         out_dir=tmp_path,
         plots=False,
         progress=False,
-        velocity="mt",
+        estimator="mt",
     )
     assert summaries[0]["velocity"] == "mt"
     data = json.loads((tmp_path / "trajectory" / "summary_model.json").read_text())
@@ -450,20 +447,21 @@ def test_experiment_velocity_mt_runs_the_model_backend_on_mt_and_records_it(tmp_
     assert rows[0][-1] == "velocity" and {r[-1] for r in rows[1:]} == {"mt"}
 
 
-def test_experiment_without_velocity_records_nothing_new_and_float_refuses_mt_in_one_line(tmp_path):
+def test_experiment_without_velocity_records_the_default_and_float_refuses_mt_in_one_line(tmp_path):
     import csv
 
+    from deltaservo.sim.controllers import DEFAULT_ESTIMATOR
     from deltaservo.sim.params import RobotParams
     from deltaservo.sim.runner import run_experiment
 
     _, summaries = run_experiment(
         "step", ["pid-paper"], RobotParams(), out_dir=tmp_path, plots=False, progress=False
     )
-    assert "velocity" not in summaries[0]
+    assert summaries[0]["velocity"] == DEFAULT_ESTIMATOR
     header = next(csv.reader((tmp_path / "step" / "pid-paper_float.csv").read_text().splitlines()))
-    assert header[-1] == "counts_3"
+    assert header[-2:] == ["counts_3", "velocity"]
     with pytest.raises(ValueError, match=r"^--velocity mt needs the model backend: "):
-        run_experiment("step", ["pid-paper"], RobotParams(), out_dir=tmp_path / "x", velocity="mt")
+        run_experiment("step", ["pid-paper"], RobotParams(), out_dir=tmp_path / "x", estimator="mt")
     assert not (tmp_path / "x").exists()
 
 

@@ -125,16 +125,12 @@ def test_mdds_with_mtdiff_moves_its_command_several_times_less_than_with_backdif
     """Experiment 2 on the bit-true model backend (edges at their physical times), the first
     0.5 s: MDDS with mtdiff has under a third of backdiff's TV(u) on every joint at an error no
     worse than 1.2× backdiff's; with mt it is rougher than backdiff (the lag of the edge age)."""
-    from deltaservo.sim import controllers
     from deltaservo.sim.experiments import EXPERIMENTS
     from deltaservo.sim.model_loop import run_model
     from deltaservo.sim.params import RobotParams
 
     exp = dataclasses.replace(EXPERIMENTS["trajectory"], duration_s=0.5)
-    runs = {}
-    for v in ("backdiff", "mt", "mtdiff"):
-        with controllers.velocity_estimator(v):
-            runs[v] = run_model(exp, "mdds", RobotParams())
+    runs = {v: run_model(exp, "mdds", RobotParams(), estimator=v) for v in ("backdiff", "mt", "mtdiff")}
     for j in range(3):
         tv_bd, rms_bd = _tv_and_rms(runs["backdiff"], j)
         tv_mt, _ = _tv_and_rms(runs["mt"], j)

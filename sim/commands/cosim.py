@@ -28,8 +28,11 @@ HELP = (
 
 
 def add_arguments(parser):
+    from deltaservo.sim.runner import add_velocity_argument
+
     parser.add_argument("name", choices=["step", "trajectory"], help="experiment 1 (step) or 2 (trajectory)")
     parser.add_argument("--controller", default="mdds", help="one controller (default: %(default)s)")
+    add_velocity_argument(parser, 'in the CSV as "velocity"')
     parser.add_argument(
         "--sim", default="verilator", choices=["icarus", "verilator"], help="simulator (default: %(default)s)"
     )
@@ -72,7 +75,8 @@ def _validate(args, params):
     from deltaservo.sim.experiments import EXPERIMENTS
     from deltaservo.sim.runner import check_experiment
 
-    check_experiment(args.name, [args.controller], params, "model")  # the same time base and laws
+    # the same time base, laws and estimators as the model backend
+    check_experiment(args.name, [args.controller], params, "model", estimator=args.velocity)
     exp = EXPERIMENTS[args.name]
     if args.duration is None:
         return exp.duration_s
@@ -100,7 +104,8 @@ def run(args) -> int:
     ]  # internal files: left by older versions
     work = run_dir(f"{args.name}-{args.controller}")
     print(
-        f"co-simulating {args.name}/{args.controller} on {args.sim}: {duration_s:g} s simulated, estimated "
+        f"co-simulating {args.name}/{args.controller} (velocity {args.velocity}) on {args.sim}: "
+        f"{duration_s:g} s simulated, estimated "
         f"{estimate_wall_s(duration_s, args.sim):.0f} s after the build (log: {work / 'sim.log'}) ..."
     )
     bar = None
@@ -146,6 +151,7 @@ def _run_staged(args, params, out, owns, work, progress, bar):
                 out_dir=work,
                 waves=args.waves,
                 progress=progress,
+                estimator=args.velocity,
             )
         except CosimError as exc:  # the simulation failed: one line, the log (kept) has the rest
             raise _CosimFailed(str(exc)) from None
@@ -153,7 +159,7 @@ def _run_staged(args, params, out, owns, work, progress, bar):
             if bar() is not None:
                 bar().close()
         m = r.meta
-        report.write_csv(r, stage / csv_name)
+        report.write_csv(r, stage / csv_name, velocity=args.velocity)
         if args.waves and (work / "waves.fst").is_file():
             shutil.move(work / "waves.fst", stage / "waves.fst")
         if args.keep_logs:
@@ -184,7 +190,7 @@ def _run_staged(args, params, out, owns, work, progress, bar):
             exp = EXPERIMENTS[args.name]
             if args.duration:
                 exp = dataclasses.replace(exp, duration_s=args.duration)
-            mod = run_model(exp, args.controller, params)
+            mod = run_model(exp, args.controller, params, estimator=args.velocity)
             same = (
                 np.array_equal(mod.counts, r.counts)
                 and np.array_equal(mod.u_v, r.u_v)

@@ -10,7 +10,10 @@
 4. A short co-simulation of the generated Verilog with the firmware model and the robot, compared
    sample for sample with the model backend (``out/cosim/``), when the co-simulation is available.
 
-Every stage's inputs are checked before the first one runs, and the results are staged beside
+Every law of every stage uses the ``--velocity`` estimator (the coefficients are exported for it,
+and every experiment output and the co-simulation's CSV record it). Every stage's inputs are
+checked before the first one runs (a backend that cannot run that estimator is a one-line
+error naming ``--velocity``), and the results are staged beside
 ``out`` and replace its demo parts (:data:`PARTS`) together only when every stage succeeded.
 """
 
@@ -23,9 +26,12 @@ PARTS = ("hdl", "firmware", *EXPERIMENT_NAMES, "cosim")
 
 
 def add_arguments(parser):
+    from deltaservo.sim.runner import add_velocity_argument
+
     parser.add_argument("--out", default="out", metavar="DIR", help="output folder (default: %(default)s)")
     parser.add_argument("--config", metavar="FILE", help="robot parameters (TOML, see docs/robot.md)")
     parser.add_argument("--no-cosim", action="store_true", help="skip the closing co-simulation")
+    add_velocity_argument(parser, "in every experiment's and the co-simulation's outputs")
 
 
 def _section(title: str) -> None:
@@ -49,12 +55,15 @@ def run(args) -> int:
     out = pathlib.Path(args.out)
     check_output_folder(out)
     coeff_files, coeff_report = export_coeffs.render_files(
-        types.SimpleNamespace(config=args.config, controller="all", format="c", c1=None), params
+        types.SimpleNamespace(
+            config=args.config, controller="all", format="c", c1=None, velocity=args.velocity
+        ),
+        params,
     )
     controllers = list(DEFAULT_CONTROLLERS)
     for backend in BACKENDS:
         for name in EXPERIMENT_NAMES:
-            check_experiment(name, controllers, params, backend)
+            check_experiment(name, controllers, params, backend, estimator=args.velocity)
     hdl_texts = render()  # last: it takes seconds
     cosim = not args.no_cosim and importlib.util.find_spec("deltaservo.sim.cosim.demo") is not None
 
@@ -76,13 +85,15 @@ def run(args) -> int:
         for backend in BACKENDS:
             for name in EXPERIMENT_NAMES:
                 _section(f"Experiment {name}, {backend} backend")
-                _, summaries = run_experiment(name, controllers, params, backend=backend, out_dir=stage)
+                _, summaries = run_experiment(
+                    name, controllers, params, backend=backend, out_dir=stage, estimator=args.velocity
+                )
                 print(report.format_table(summaries))
 
         if cosim:
             from deltaservo.sim.cosim import demo as cosim_demo
 
             _section("Co-simulation: generated Verilog + firmware model + robot")
-            cosim_demo.run(params, stage / "cosim", config=args.config)
+            cosim_demo.run(params, stage / "cosim", config=args.config, estimator=args.velocity)
     print(f"\nwrote {out}/")
     return 0

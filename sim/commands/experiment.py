@@ -8,6 +8,7 @@ HELP = (
 
 def add_arguments(parser):
     from deltaservo.sim.experiments import EXPERIMENTS
+    from deltaservo.sim.runner import add_velocity_argument
 
     parser.add_argument(
         "name",
@@ -30,13 +31,7 @@ def add_arguments(parser):
     parser.add_argument("--config", metavar="FILE", help="robot parameters (TOML, see docs/robot.md)")
     parser.add_argument("--out", default="out", metavar="DIR", help="output folder (default: %(default)s)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    parser.add_argument(
-        "--velocity",
-        choices=["backdiff", "mt", "mtdiff"],
-        default=None,
-        help="velocity estimator of every law (default: backdiff, not recorded); "
-        'given, it is recorded in the CSV and the summary JSON as "velocity"',
-    )
+    add_velocity_argument(parser)
 
 
 def run(args) -> int:
@@ -53,7 +48,7 @@ def run(args) -> int:
         backend=args.backend,
         out_dir=args.out,
         plots=not args.no_plots,
-        velocity=args.velocity,
+        estimator=args.velocity,
     )
     print(report.format_table(summaries))
     print(f"wrote {args.out}/{args.name}/")

@@ -39,6 +39,7 @@ import numpy as np
 
 from deltaservo.common.numbers import require_number
 from deltaservo.hdl.regmap import BUS_ACCESS_CYCLES
+from deltaservo.sim.controllers import DEFAULT_ESTIMATOR
 from deltaservo.sim.cosim.build import JOB_FILE, RESULT_FILE
 
 __all__ = [
@@ -97,9 +98,21 @@ def _params(config: str | None):
     return load_params(config) if config else RobotParams()
 
 
+def _estimator(name) -> str:
+    """``name`` if it is an estimator of ``dsp.measure.ESTIMATORS``, else a one-line
+    :class:`CosimJobError` naming ``--velocity``."""
+    from deltaservo.dsp.measure import ESTIMATORS
+
+    if not isinstance(name, str) or name not in ESTIMATORS:
+        raise CosimJobError(f"--velocity must be one of {', '.join(ESTIMATORS)}, not {name!r}")
+    return name
+
+
 def loop_setup(job: dict):
     """The :class:`~deltaservo.sim.bittrue.BitTrueLoop` of ``job``, built by the model backend's
-    :func:`~deltaservo.sim.model_loop.build_loop` for the job's FPGA build (t0 not yet known)."""
+    :func:`~deltaservo.sim.model_loop.build_loop` for the job's FPGA build (t0 not yet known),
+    with the job's ``"velocity"`` estimator (required: the simulator's process has no default of
+    its own, so a job that forgets it cannot silently run another estimator than the host's)."""
     from deltaservo.hdl.regmap import build_register_map
     from deltaservo.sim import model_loop
 
@@ -112,10 +125,13 @@ def loop_setup(job: dict):
         pwm_frequency_hz=b["pwm_frequency_hz"],
     )
     extra = {int(k): v for k, v in (job.get("isr_extra_dsp_cycles") or {}).items()}  # JSON keys are str
+    if "velocity" not in job:
+        raise CosimJobError("the job names no velocity estimator (its 'velocity' key)")
     return model_loop.build_loop(
         _experiment(job["experiment"], job.get("duration_s")),
         job["controller"],
         _params(job.get("config")),
+        estimator=_estimator(job["velocity"]),
         regmap=regmap,
         filter_cycles=job.get("filter_cycles", 3),
         apply_delay_cycles=job.get("apply_delay_cycles", model_loop.DEFAULT_APPLY_DELAY_CYCLES),
@@ -263,6 +279,8 @@ async def closed_loop(dut, job: dict, hooks=None, testbench_cls=None) -> dict:
     return {
         "experiment": run.experiment,
         "controller": run.controller,
+        # what the firmware model here ran (the host checks it against the job's)
+        "velocity": sorted({a.estimator.name for a in loop.axes}),
         "counts": run.counts.tolist(),
         "u_v": run.u_v.tolist(),
         "meta": run.meta.to_json(),
@@ -344,10 +362,16 @@ def run_cosim(
     cache_dir=None,
     progress=None,
     pgo: bool = True,
+    estimator: str = DEFAULT_ESTIMATOR,
     **loop_options,
 ):
     """Run ``experiment`` with ``controller`` in co-simulation and return its
     :class:`~deltaservo.sim.experiments.Run` (``backend="cosim"``).
+
+    ``estimator``: every axis's bit-true velocity estimator (a name of
+    ``dsp.measure.ESTIMATORS``), carried to the simulator's process in the job (``"velocity"``);
+    the firmware model there reads the registers it declares, and the test body's record says
+    which one it ran (checked here).
 
     ``duration_s`` shortens the experiment; ``config`` a robot TOML; ``out_dir`` the test folder
     (default: a fresh temporary one); ``waves`` writes ``waves.fst`` there; ``fault`` a fault
@@ -365,6 +389,7 @@ def run_cosim(
     from deltaservo.sim.cosim.build import BuildConfig, build
 
     exp = _experiment(experiment, duration_s)
+    _estimator(estimator)
     if controller not in ctl.CONTROLLERS:
         raise CosimJobError(f"unknown controller {controller!r}; choose from {', '.join(ctl.CONTROLLERS)}")
     known = {
@@ -394,6 +419,7 @@ def run_cosim(
         "duration_s": duration_s,
         "config": str(Path(config).absolute()) if config else None,
         "fault": fault,
+        "velocity": estimator,
         **loop_options,
     }
     t_wall = time.perf_counter()
@@ -430,6 +456,10 @@ def run_cosim(
         if p is not None:
             progress(p[0] / rate, p[1] / rate)
     wall = time.perf_counter() - t_wall
+    if res.get("velocity") != [estimator]:
+        raise CosimJobError(
+            f"the co-simulation ran the estimator {res.get('velocity')!r}, not the job's {estimator!r}"
+        )
     return run_from_record(res, exp, params, process_wall_s=wall, folder=str(folder))
 
 

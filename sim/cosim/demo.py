@@ -1,11 +1,14 @@
 """The co-simulation step of ``deltaservo demo``: a short Experiment 2 window on the generated
-Verilog, compared sample for sample with the model backend. Writes only ``mdds_cosim.csv`` into
-its folder; the simulator's files live in a run folder of the build cache (removed after a
-successful run, kept and named after a failed one)."""
+Verilog, compared sample for sample with the model backend, both with the demo's velocity
+estimator. Writes only ``mdds_cosim.csv`` (its last column the estimator) into its folder; the
+simulator's files live in a run folder of the build cache (removed after a successful run, kept
+and named after a failed one)."""
 
 from __future__ import annotations
 
 import dataclasses
+
+from deltaservo.sim.controllers import DEFAULT_ESTIMATOR
 
 __all__ = ["run", "DEMO_WINDOW_S", "CosimFailed"]
 
@@ -17,10 +20,11 @@ class CosimFailed(ValueError):
     """The demo's co-simulation failed (one line for the CLI; the log is named in it)."""
 
 
-def run(params, out_dir, config: str | None = None) -> bool:
+def run(params, out_dir, config: str | None = None, *, estimator: str = DEFAULT_ESTIMATOR) -> bool:
     """Co-simulate ``DEMO_WINDOW_S`` of the trajectory with MDDS (Verilator) into ``out_dir``;
     print both metrics tables and the comparison with the model backend; return whether they are
-    identical. ``config`` is the robot TOML that ``params`` came from (None: the defaults)."""
+    identical. ``config`` is the robot TOML that ``params`` came from (None: the defaults);
+    ``estimator`` the velocity estimator of both runs (a name of ``dsp.measure.ESTIMATORS``)."""
     import pathlib
     import shutil
 
@@ -37,7 +41,13 @@ def run(params, out_dir, config: str | None = None) -> bool:
     work = run_dir("demo-trajectory-mdds")
     try:
         r = run_cosim(
-            "trajectory", "mdds", simulator="verilator", duration_s=DEMO_WINDOW_S, config=config, out_dir=work
+            "trajectory",
+            "mdds",
+            simulator="verilator",
+            duration_s=DEMO_WINDOW_S,
+            config=config,
+            out_dir=work,
+            estimator=estimator,
         )
     except CosimError as exc:  # one line (the run folder with its log stays)
         raise CosimFailed(str(exc)) from None
@@ -45,8 +55,9 @@ def run(params, out_dir, config: str | None = None) -> bool:
         shutil.rmtree(work, ignore_errors=True)
         raise
     shutil.rmtree(work, ignore_errors=True)
-    report.write_csv(r, out / "mdds_cosim.csv")
-    mod = run_model(dataclasses.replace(EXPERIMENTS["trajectory"], duration_s=DEMO_WINDOW_S), "mdds", params)
+    report.write_csv(r, out / "mdds_cosim.csv", velocity=estimator)
+    exp = dataclasses.replace(EXPERIMENTS["trajectory"], duration_s=DEMO_WINDOW_S)
+    mod = run_model(exp, "mdds", params, estimator=estimator)
     same = np.array_equal(mod.counts, r.counts) and np.array_equal(
         mod.meta.plant_voltage_v, r.meta.plant_voltage_v
     )
@@ -54,7 +65,8 @@ def run(params, out_dir, config: str | None = None) -> bool:
         print(report.format_table([report.summarize(run, params)]))
     m = r.meta
     print(
-        f"{DEMO_WINDOW_S * 1000:.0f} ms of trajectory/mdds on Verilator: {m.cosim.loop_cycles} cycles in "
+        f"{DEMO_WINDOW_S * 1000:.0f} ms of trajectory/mdds (velocity {estimator}) on Verilator: "
+        f"{m.cosim.loop_cycles} cycles in "
         f"{m.cosim.loop_wall_s:.1f} s; model backend {'identical sample for sample' if same else 'DIFFERS'}"
     )
     return same
