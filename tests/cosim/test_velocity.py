@@ -1,0 +1,105 @@
+"""The velocity estimators in co-simulation: the estimator named on the host reaches the firmware
+model in the simulator's process (through the job), which reads the registers it declares
+(EDGE_AGE_CYCLES, ENC_STATUS), and the closed loop with ``mt`` / ``mtdiff`` and imperfect
+encoders is the model backend's, sample for sample (counts, commands, plant voltages, DSP
+cycles), on Icarus (short windows) and on Verilator (the long tier).
+
+Cost: the Icarus windows are a few strobes; the Verilator ones reuse the long tier's build."""
+
+import csv
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from bit_exact import assert_same_loop
+
+from deltaservo.sim import cli
+from deltaservo.sim.cosim.closed_loop import CosimJobError, run_cosim
+from deltaservo.sim.experiments import EXPERIMENTS
+from deltaservo.sim.model_loop import run_model
+from deltaservo.sim.params import load_params
+
+pytestmark = [pytest.mark.cosim]
+
+#: the issue's imperfect encoder (phase error 10°, duty error 5 %, 1 count once per revolution)
+IMPERFECT = "[encoder]\nphase_error_deg = 10\nduty_error = 0.05\nonce_per_rev_error_counts = 1.0\n"
+#: the Icarus window (3 strobes) and the Verilator one (50 strobes of the 4 Hz path)
+SHORT_WINDOW_S = 0.003
+LONG_WINDOW_S = 0.05
+
+
+@pytest.fixture
+def imperfect(tmp_path):
+    path = tmp_path / "robot.toml"
+    path.write_text(IMPERFECT)
+    return path
+
+
+def _model(name, window_s, config, estimator):
+    exp = dataclasses.replace(EXPERIMENTS[name], duration_s=window_s)
+    return run_model(exp, "mdds", load_params(config), estimator=estimator)
+
+
+@pytest.mark.parametrize(
+    "estimator, window_s",
+    [
+        pytest.param("mtdiff", SHORT_WINDOW_S, id="mtdiff-short"),
+        pytest.param("mtdiff", LONG_WINDOW_S, marks=pytest.mark.cosim_long, id="mtdiff-long"),
+        pytest.param("mt", LONG_WINDOW_S, marks=pytest.mark.cosim_long, id="mt-long"),
+    ],
+)
+def test_mt_estimators_with_imperfect_encoders_match_the_model_backend_bit_for_bit(
+    estimator, window_s, imperfect, tmp_path, cosim_cache, cosim_sim
+):
+    cos = run_cosim(
+        "trajectory-fast",
+        "mdds",
+        simulator=cosim_sim,
+        duration_s=window_s,
+        config=str(imperfect),
+        out_dir=tmp_path / "cosim",
+        cache_dir=cosim_cache,
+        pgo=False,
+        estimator=estimator,
+    )
+    mod = _model("trajectory-fast", window_s, imperfect, estimator)
+    assert_same_loop(cos, mod)
+    assert cos.meta.cosim.irq_low_at_isr == []
+    assert cos.meta.fpga_faults.enc_errors == mod.meta.fpga_faults.enc_errors == [0, 0, 0]
+    # not a trivial agreement: the robot moved, and with backdiff the commands would differ
+    assert np.any(cos.counts != cos.counts[0])
+    backdiff = _model("trajectory-fast", window_s, imperfect, "backdiff")
+    assert not np.array_equal(cos.u_v, backdiff.u_v)
+
+
+def test_cosim_cli_runs_mt_in_the_simulator_records_it_and_matches_the_model_backend(
+    imperfect, tmp_path, cosim_cache, cosim_sim, monkeypatch, capsys
+):
+    monkeypatch.setenv("DELTASERVO_COSIM_CACHE", str(cosim_cache))
+    out = tmp_path / "out"
+    args = ["cosim", "trajectory", "--sim", cosim_sim, "--duration", "0.002", "--velocity", "mt"]
+    args += ["--config", str(imperfect), "--compare", "--keep-logs", "--no-progress", "--out", str(out)]
+    assert cli.main(args) == 0  # --compare: 1 if the model backend differs
+    text = capsys.readouterr().out
+    assert "(velocity mt)" in text and "model backend: identical, sample for sample" in text
+    rows = list(csv.reader((out / "trajectory" / "mdds_cosim.csv").read_text().splitlines()))
+    assert rows[0][-1] == "velocity" and {r[-1] for r in rows[1:]} == {"mt"}
+    job = json.loads((out / "trajectory" / "logs" / "cosim_job.json").read_text())
+    result = json.loads((out / "trajectory" / "logs" / "cosim_result.json").read_text())
+    assert job["velocity"] == "mt" and result["velocity"] == ["mt"]
+
+
+def test_run_cosim_refuses_an_unknown_estimator_in_one_line_before_building(tmp_path):
+    with pytest.raises(
+        CosimJobError, match=r"^--velocity must be one of backdiff, mt, mtdiff, not 'nosuch'$"
+    ):
+        run_cosim(
+            "step",
+            "mdds",
+            duration_s=0.002,
+            out_dir=tmp_path,
+            cache_dir=tmp_path / "cache",
+            estimator="nosuch",
+        )
+    assert not (tmp_path / "cache").exists()
