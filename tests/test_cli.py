@@ -89,6 +89,13 @@ BAD_VALUES = {
     "cosim NAME": (["cosim", "nosuch"], ["'nosuch'"]),
     "cosim --sim": (["cosim", "step", "--sim", "modelsim"], ["--sim", "'modelsim'"]),
     "cosim --config": (["cosim", "step", "--config", "missing.toml"], ["missing.toml"]),
+    "experiment --velocity": (["experiment", "step", "--velocity", "tacho"], ["--velocity", "'tacho'"]),
+    "cosim --velocity": (["cosim", "step", "--velocity", "tacho"], ["--velocity", "'tacho'"]),
+    "demo --velocity": (["demo", "--velocity", "tacho"], ["--velocity", "'tacho'"]),
+    "export-coeffs --velocity": (
+        ["export-coeffs", "--velocity", "tacho", "-o", "o"],
+        ["--velocity", "'tacho'"],
+    ),
 }
 
 
@@ -189,3 +196,48 @@ def test_a_failing_command_import_shows_its_traceback_on_request(monkeypatch):
     with pytest.raises(cli.CommandLoadError) as info:
         cli.main(["demo", "--help"])
     assert isinstance(info.value.__cause__, ModuleNotFoundError)
+
+
+# --- the velocity estimator (--velocity): passed to every stage, recorded in every output --------
+
+
+def test_experiment_records_the_default_estimator_when_velocity_is_not_given(guarded, capsys):
+    import csv
+    import json
+
+    from deltaservo.sim.controllers import DEFAULT_ESTIMATOR
+
+    status, _, err = _main(["experiment", "step", "--controller", "pid-paper", "--no-plots"], capsys)
+    assert status == 0, err
+    rows = list(csv.reader((guarded / "out" / "step" / "pid-paper_float.csv").read_text().splitlines()))
+    assert rows[0][-1] == "velocity" and {r[-1] for r in rows[1:]} == {DEFAULT_ESTIMATOR}
+    summary = json.loads((guarded / "out" / "step" / "summary_float.json").read_text())
+    assert [r["velocity"] for r in summary["runs"]] == [DEFAULT_ESTIMATOR]
+
+
+def test_demo_passes_velocity_to_its_coefficients_experiments_and_cosimulation(guarded, capsys, monkeypatch):
+    from deltaservo.hdl import generate
+    from deltaservo.sim import runner
+    from deltaservo.sim.cosim import demo as cosim_demo
+
+    seen = []
+    monkeypatch.setattr(generate, "render", dict)
+    monkeypatch.setattr(runner, "check_experiment", lambda *a, estimator: seen.append(("check", estimator)))
+
+    def run_experiment(name, controllers, params, *, backend, out_dir, estimator):
+        seen.append((f"{name}/{backend}", estimator))
+        return [], []
+
+    def cosim(params, out_dir, config=None, *, estimator):
+        seen.append(("cosim", estimator))
+        return True
+
+    monkeypatch.setattr(runner, "run_experiment", run_experiment)
+    monkeypatch.setattr(cosim_demo, "run", cosim)
+    status, _, err = _main(["demo", "--velocity", "mtdiff"], capsys)
+    assert status == 0, err
+    stages = {s for s, _ in seen}
+    assert {"check", "cosim", "step/model", "trajectory/float", "trajectory/pil"} <= stages
+    assert {e for _, e in seen} == {"mtdiff"}
+    header = (guarded / "out" / "firmware" / "deltaservo_coeffs.h").read_text()
+    assert '#define DS_EST_NAME "mtdiff"' in header

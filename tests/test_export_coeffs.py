@@ -76,3 +76,111 @@ def test_rewrite_replaces_files_and_leaves_no_temporaries(tmp_path):
     assert (tmp_path / "deltaservo_coeffs.h").read_text() == first
     assert "DS_MDDS" not in first
     assert sorted(p.name for p in tmp_path.iterdir()) == ["deltaservo_coeffs.h", "deltaservo_regs.h"]
+
+
+# --- the velocity estimator's constants (--velocity) ----------------------------------------------
+
+
+def _mt_words_at_full_speed(timing):
+    """A QMT step fed an edge ``min_edge`` clocks after the previous one with 2**20 counts in
+    between: faster than the decoder can count, so the rate and velocity clamps apply."""
+    from deltaservo.dsp.mt import QMT
+
+    est = QMT(timing)
+    st = est.initial_state(0)._replace(seen=1, age=timing.sample_period_cycles - 1)
+    status = 1 << timing.direction_lsb
+    st, meas = est.step(st, 1 << 20, timing.sample_period_cycles - timing.min_edge_cycles, status)
+    return st.rate, meas.velocity
+
+
+@pytest.mark.skipif(not shutil.which("cc"), reason="needs a C compiler")
+@pytest.mark.parametrize("velocity", ["mt", "mtdiff"])
+def test_velocity_header_compiles_and_carries_the_estimators_formats_clamps_and_scales(tmp_path, velocity):
+    from deltaservo.dsp import formats as F
+    from deltaservo.dsp.measure import fixed_estimator
+    from deltaservo.hdl.regmap import DEFAULT_CLK_HZ, DEFAULT_FILTER_CYCLES
+    from deltaservo.sim.model_loop import default_edge_timing
+    from deltaservo.sim.params import RobotParams
+
+    assert main(["export-coeffs", "--velocity", velocity, "-o", str(tmp_path)]) == 0
+    names = {
+        "SAMPLE_PERIOD_CYCLES": "%u",
+        "MIN_EDGE_CYCLES": "%u",
+        "DIRECTION_LSB": "%u",
+        "RATE_LIMIT": "%ld",
+        "VELOCITY_LIMIT": "%ld",
+        "VELOCITY_SHIFT": "%u",
+        "OFFSET_SHIFT": "%u",
+        "RATE_LIMIT_FRAC_BITS": "%d",
+        "RAD_S_PER_VELOCITY_LSB": "%.17g",
+        "RAD_S_PER_RATE_LSB": "%.17g",
+    }
+    body = "".join(
+        f'  printf("{n} {f}\\n", {"(long)" if f == "%ld" else ""}DS_EST_{n});\n' for n, f in names.items()
+    )
+    body += '  printf("MEAS %d %d %d %d\\n", DS_FMT_MEAS_POSITION_INT_BITS, DS_FMT_MEAS_POSITION_FRAC_BITS, '
+    body += "DS_FMT_MEAS_VELOCITY_INT_BITS, DS_FMT_MEAS_VELOCITY_FRAC_BITS);\n"
+    body += f'  printf("FLAG %d %s\\n", DS_EST_{velocity.upper()}, DS_EST_NAME);\n'
+    (tmp_path / "m.c").write_text(
+        '#include <stdio.h>\n#include "deltaservo_coeffs.h"\n#include "deltaservo_regs.h"\n'
+        f"int main(void) {{\n{body}  return 0;\n}}\n"
+    )
+    subprocess.run(
+        ["cc", "-std=c99", "-Wall", "-Werror", "-o", str(tmp_path / "m"), "m.c"], check=True, cwd=tmp_path
+    )
+    lines = subprocess.run([str(tmp_path / "m")], check=True, capture_output=True, text=True).stdout
+    got = {line.split(" ", 1)[0]: line.split(" ", 1)[1] for line in lines.splitlines()}
+
+    p = RobotParams()
+    timing = default_edge_timing(p)
+    # the build's timing, from its definitions: 50 MHz / control rate, FILTER_CYCLES' reset value
+    assert int(got["SAMPLE_PERIOD_CYCLES"]) == DEFAULT_CLK_HZ // p.timing.control_rate_hz
+    assert int(got["MIN_EDGE_CYCLES"]) == max(1, -(-DEFAULT_FILTER_CYCLES // 2))
+    assert int(got["DIRECTION_LSB"]) == timing.direction_lsb
+    # the clamps are what the bit-true estimator clamps to
+    rate, v = _mt_words_at_full_speed(timing)
+    assert int(got["RATE_LIMIT"]) == rate and int(got["VELOCITY_LIMIT"]) == v == timing.velocity_limit_raw
+    assert int(got["RATE_LIMIT_FRAC_BITS"]) == F.MT_RATE.frac_bits
+    assert int(got["VELOCITY_SHIFT"]) == F.MT_RATE.frac_bits - F.MT_VELOCITY.frac_bits
+    assert int(got["OFFSET_SHIFT"]) == F.MT_RATE.frac_bits - F.MT_POSITION.frac_bits
+    # the output formats are the estimator's; the scales turn its words into SI units
+    fmts = fixed_estimator(velocity, timing=timing).formats
+    assert [int(x) for x in got["MEAS"].split()] == [
+        fmts.position.int_bits,
+        fmts.position.frac_bits,
+        fmts.velocity.int_bits,
+        fmts.velocity.frac_bits,
+    ]
+    h, cpr = p.control_period_s, p.counts_per_rad
+    assert float(got["RAD_S_PER_VELOCITY_LSB"]) == pytest.approx(2**-16 / (h * cpr), rel=1e-15)
+    assert float(got["RAD_S_PER_RATE_LSB"]) == pytest.approx(DEFAULT_CLK_HZ * 2**-30 / cpr, rel=1e-15)
+    assert got["FLAG"] == f"1 {velocity}"
+
+
+def test_velocity_json_and_coefficients_are_those_the_model_backend_runs_with(tmp_path):
+    from deltaservo.sim.controllers import DEFAULT_ESTIMATOR
+    from deltaservo.sim.experiments import EXPERIMENTS
+    from deltaservo.sim.model_loop import build_axis_controllers
+    from deltaservo.sim.params import RobotParams
+
+    assert main(["export-coeffs", "--format", "json", "--velocity", "mtdiff", "-o", str(tmp_path / "m")]) == 0
+    assert main(["export-coeffs", "--format", "json", "-o", str(tmp_path / "d")]) == 0
+    mt = json.loads((tmp_path / "m" / "deltaservo_coeffs.json").read_text())
+    default = json.loads((tmp_path / "d" / "deltaservo_coeffs.json").read_text())
+    assert mt["estimator"]["name"] == "mtdiff" and default["estimator"]["name"] == DEFAULT_ESTIMATOR
+    assert mt["estimator"]["registers"] == ["POSITION", "EDGE_AGE_CYCLES", "ENC_STATUS"]
+    assert mt["estimator"]["formats"]["position"]["name"] == "SQ32.16"
+    # the MDDS words are those of the bit-true laws the model backend builds for mtdiff
+    p = RobotParams()
+    axes, _ = build_axis_controllers("mdds", EXPERIMENTS["step"], p, [0, 0, 0], estimator="mtdiff")
+    got = [[c["raw"] for c in s["coefficients"]] for s in mt["sets"] if s["controller"] == "mdds"]
+    assert got == [[c.raw for c in a.law.coefficients] for a in axes]
+
+
+def test_unknown_velocity_is_refused_in_one_line_naming_the_option(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["export-coeffs", "--velocity", "nosuch", "-o", str(tmp_path / "out")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert "--velocity" in err and "nosuch" in err and "\n" not in err
+    assert not (tmp_path / "out").exists()
