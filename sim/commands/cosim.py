@@ -1,4 +1,4 @@
-"""``deltaservo cosim step|trajectory``: a paper experiment on the generated Verilog (cocotb).
+"""``deltaservo cosim step|trajectory|trajectory-fast``: an experiment on the generated Verilog (cocotb).
 
 Results (``<out>/<name>/<controller>_cosim.csv``, ``waves.fst`` with ``--waves``, ``logs/`` with
 ``--keep-logs``) replace the previous ones only when the run succeeded; the simulator's own files
@@ -28,9 +28,14 @@ HELP = (
 
 
 def add_arguments(parser):
+    from deltaservo.sim.experiments import EXPERIMENTS
     from deltaservo.sim.runner import add_velocity_argument
 
-    parser.add_argument("name", choices=["step", "trajectory"], help="experiment 1 (step) or 2 (trajectory)")
+    parser.add_argument(
+        "name",
+        choices=list(EXPERIMENTS),
+        help="step (Experiment 1), trajectory (Experiment 2) or trajectory-fast (its 4 Hz stress case)",
+    )
     parser.add_argument("--controller", default="mdds", help="one controller (default: %(default)s)")
     add_velocity_argument(parser, 'in the CSV as "velocity"')
     parser.add_argument(

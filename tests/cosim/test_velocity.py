@@ -2,7 +2,8 @@
 model in the simulator's process (through the job), which reads the registers it declares
 (EDGE_AGE_CYCLES, ENC_STATUS), and the closed loop with ``mt`` / ``mtdiff`` and imperfect
 encoders is the model backend's, sample for sample (counts, commands, plant voltages, DSP
-cycles), on Icarus (short windows) and on Verilator (the long tier).
+cycles), on Icarus (short windows: mtdiff through ``run_cosim``, mt through the CLI) and on
+Verilator (the long tier, both).
 
 Cost: the Icarus windows are a few strobes; the Verilator ones reuse the long tier's build."""
 
@@ -24,7 +25,7 @@ pytestmark = [pytest.mark.cosim]
 
 #: the issue's imperfect encoder (phase error 10°, duty error 5 %, 1 count once per revolution)
 IMPERFECT = "[encoder]\nphase_error_deg = 10\nduty_error = 0.05\nonce_per_rev_error_counts = 1.0\n"
-#: the Icarus window (3 strobes) and the Verilator one (50 strobes of the 4 Hz path)
+#: the Icarus windows (3 strobes) and the Verilator one (50 strobes of the 4 Hz path)
 SHORT_WINDOW_S = 0.003
 LONG_WINDOW_S = 0.05
 
@@ -77,17 +78,22 @@ def test_cosim_cli_runs_mt_in_the_simulator_records_it_and_matches_the_model_bac
     imperfect, tmp_path, cosim_cache, cosim_sim, monkeypatch, capsys
 ):
     monkeypatch.setenv("DELTASERVO_COSIM_CACHE", str(cosim_cache))
-    out = tmp_path / "out"
-    args = ["cosim", "trajectory", "--sim", cosim_sim, "--duration", "0.002", "--velocity", "mt"]
+    out, name = tmp_path / "out", "trajectory-fast"
+    args = ["cosim", name, "--sim", cosim_sim, "--duration", str(SHORT_WINDOW_S), "--velocity", "mt"]
     args += ["--config", str(imperfect), "--compare", "--keep-logs", "--no-progress", "--out", str(out)]
-    assert cli.main(args) == 0  # --compare: 1 if the model backend differs
+    assert cli.main(args) == 0  # --compare: 1 if the model backend (run with mt) differs
     text = capsys.readouterr().out
     assert "(velocity mt)" in text and "model backend: identical, sample for sample" in text
-    rows = list(csv.reader((out / "trajectory" / "mdds_cosim.csv").read_text().splitlines()))
+    rows = list(csv.reader((out / name / "mdds_cosim.csv").read_text().splitlines()))
     assert rows[0][-1] == "velocity" and {r[-1] for r in rows[1:]} == {"mt"}
-    job = json.loads((out / "trajectory" / "logs" / "cosim_job.json").read_text())
-    result = json.loads((out / "trajectory" / "logs" / "cosim_result.json").read_text())
+    job = json.loads((out / name / "logs" / "cosim_job.json").read_text())
+    result = json.loads((out / name / "logs" / "cosim_result.json").read_text())
     assert job["velocity"] == "mt" and result["velocity"] == ["mt"]
+    # the commands are mt's, not backdiff's (u_v_j columns, as the CSV writes them)
+    cols = [rows[0].index(f"u_v_{j}") for j in (1, 2, 3)]
+    u_cosim = [[r[c] for c in cols] for r in rows[1:]]
+    backdiff = _model(name, SHORT_WINDOW_S, imperfect, "backdiff")
+    assert u_cosim != [[f"{u:.6f}" for u in row] for row in backdiff.u_v]
 
 
 def test_run_cosim_refuses_an_unknown_estimator_in_one_line_before_building(tmp_path):
