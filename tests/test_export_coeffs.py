@@ -184,3 +184,13 @@ def test_unknown_velocity_is_refused_in_one_line_naming_the_option(tmp_path, cap
     err = capsys.readouterr().err.strip()
     assert "--velocity" in err and "nosuch" in err and "\n" not in err
     assert not (tmp_path / "out").exists()
+
+
+def test_backdiff_section_names_the_counts_formats_and_no_edge_timing_constants(tmp_path):
+    from deltaservo.dsp import formats as F
+
+    assert main(["export-coeffs", "--velocity", "backdiff", "-o", str(tmp_path)]) == 0
+    text = (tmp_path / "deltaservo_coeffs.h").read_text()
+    assert "#define DS_EST_BACKDIFF 1\n" in text and "#define DS_EST_REGISTER_COUNT 1\n" in text
+    assert f"#define DS_FMT_MEAS_VELOCITY_FRAC_BITS {F.DPOS.frac_bits}\n" in text
+    assert "DS_EST_RATE_LIMIT" not in text and "DS_EST_SAMPLE_PERIOD_CYCLES" not in text

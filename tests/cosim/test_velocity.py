@@ -109,3 +109,14 @@ def test_run_cosim_refuses_an_unknown_estimator_in_one_line_before_building(tmp_
             estimator="nosuch",
         )
     assert not (tmp_path / "cache").exists()
+
+
+def test_a_job_without_an_estimator_is_refused_in_the_simulators_process():
+    from deltaservo.sim.cosim.build import BuildConfig
+    from deltaservo.sim.cosim.closed_loop import loop_setup
+
+    build = dataclasses.asdict(BuildConfig(output="dac", sample_rate_hz=1000.0))
+    job = {"experiment": "step", "controller": "mdds", "duration_s": 0.002, "build": build}
+    with pytest.raises(CosimJobError, match=r"^the job names no velocity estimator \(its 'velocity' key\)$"):
+        loop_setup(job)
+    assert loop_setup(job | {"velocity": "mtdiff"}).axes[0].estimator.name == "mtdiff"
