@@ -125,6 +125,8 @@ def test_one_project_gives_hdl_generate_and_export_coeffs_the_same_register_head
     assert (tmp_path / "hdl" / "deltaservo_regs.h").read_text() == oracle
     assert (tmp_path / "fw" / "deltaservo_regs.h").read_text() == oracle
     assert oracle != export.c_header(build_register_map())  # not the default build's addresses
+    status, out, _ = _main(["hdl", "regmap", "--project", str(proj), "--format", "c"], capsys)
+    assert status == 0 and out == oracle
     # the float backend runs the robot whatever the build; the bit-true loops refuse 2 axes, naming the key
     status, out, _ = _main(
         ["experiment", "step", "--project", str(proj), "--controller", "mdds", "--out", str(tmp_path / "x")]
