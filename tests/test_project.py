@@ -225,7 +225,7 @@ def test_design_keys_change_the_laws_and_the_summary_records_them(tmp_path, caps
 
 
 @pytest.mark.cosim
-def test_cosim_of_the_pwm_only_100mhz_build_is_bit_exact_with_its_model_backend():
+def test_cosim_of_the_pwm_only_100mhz_build_is_bit_exact_with_its_model_backend(tmp_path):
     """The project's build on Icarus (a short window: 100 MHz costs Icarus two cycles of work per
     microsecond) against the model backend of the same project: counts, commands and the PWM's
     mean bridge voltage at every plant boundary."""
@@ -235,7 +235,7 @@ def test_cosim_of_the_pwm_only_100mhz_build_is_bit_exact_with_its_model_backend(
 
     p = project_from_data(tomllib.loads(PWM_BUILD))
     window_s = 0.001  # one sample: its command reaches the pins and the plant within it
-    r = run_cosim("trajectory", "mdds", simulator="icarus", duration_s=window_s, project=p)
+    r = run_cosim("trajectory", "mdds", simulator="icarus", duration_s=window_s, project=p, out_dir=tmp_path)
     m = run_model(dataclasses.replace(EXPERIMENTS["trajectory"], duration_s=window_s), "mdds", p)
     assert r.meta.clk_hz == 100_000_000
     assert np.count_nonzero(m.meta.plant_voltage_v) >= 6  # the PWM drove the plant
