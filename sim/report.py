@@ -174,6 +174,11 @@ def design_record(
     theta0 = reference_track(exp, params).theta0_rad
     a, b = design_of(params).model(params, theta0)
     kw = {"estimator": estimator} if estimator else {}
+
+    def constants(p) -> dict:  # a law's parameters, JSON-ready (any law, dataclass or not)
+        fields = dataclasses.asdict(p) if dataclasses.is_dataclass(p) else dict(getattr(p, "__dict__", {}))
+        return {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in fields.items()}
+
     out = {}
     for name in controllers:
         laws = ctl.build(name, exp, params, theta0, **kw)
@@ -182,7 +187,7 @@ def design_record(
                 "a_1_s": float(a[j]),
                 "b_rad_s2_v": float(b[j]),
                 "law": type(law.params).__name__,
-                **dataclasses.asdict(law.params),
+                **constants(law.params),
             }
             for j, law in enumerate(laws)
         ]
