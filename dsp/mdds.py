@@ -11,10 +11,19 @@ Per sample (h = sampling interval, u_es(0) = 0):
     u(t)     = -f/b̄ - {c1·[x1 + h·x2] + x2} / (b̄·h) + u_es(t)                             (36)
     u_v      = clamp(u, ±u_limit_v)
 
-``anti_windup=False`` is the literal law. ``anti_windup=True`` predicts x2* from the APPLIED
-(limited) command: x2*(t+h) gains b̄·h·(u_v - u), which is the same as adding (u_v - u) to u_es, so
-the saturation deficit is not taken for a disturbance (the literal law overshoots a saturated
--1 rad step by about 50 %, the variant by well under 1 %). Without saturation both are identical.
+Rest band (``rest_band_rad`` δ1 >= 0, ``rest_band_rad_s`` δ2 >= 0; both 0 = the paper's law):
+while the reference is at rest (θ̇d = θ̈d = 0 exactly, a held set point) the law sees the dead
+zones of the position error and of the measured velocity, x1 - clamp(x1, ±δ1) and
+θ̇ - clamp(θ̇, ±δ2) (the velocity also in f). Inside both the command holds (x2* = 0 from the
+second such sample on, so u_es stops and u = u_es). Why: at rest u_es integrates x1 (it gains
+c1·x1/|b̄| per sample when x2 = 0), and an encoder's position is known only to within a count,
+so no measured x1 is ever exactly 0: the integrator winds until the joint crosses a line, the
+error flips sign, and the joint hunts across one or two lines for ever; and every line crossed
+moves the measured velocity by up to a count per sample, which through the one-step law's
+velocity gain (about 0.2 V per count/sample on the default robot, eight times the Coulomb
+friction's 0.026 V) kicks the joint over the next line (docs/experiments.md, "Limit cycle at
+rest"). The cost: a static error of up to δ1 at rest, and no damping of a drift slower than δ2
+until the error leaves δ1; none while the reference moves.
 
 Algebraically this is discrete time-delay control with K_P = c1/h, K_D = c1 + 1/h (see
 :mod:`deltaservo.dsp.tdc`). θ and θ̇ come from the measurement stage (:mod:`deltaservo.dsp.measure`;
@@ -46,6 +55,9 @@ class MddsParams:
     h_s: sampling interval h > 0 [s] (paper: 1e-3). Requires c1·h < 1.
     u_limit_v: bounded effort ±u_limit_v > 0 [V] (paper: 10).
     anti_windup: predict x2* from the limited command (True) or the literal law (False).
+    rest_band_rad: dead zone δ1 >= 0 [rad] on x1 while the reference is at rest (0: none);
+    rest_band_rad_s: dead zone δ2 >= 0 [rad/s] on the measured velocity then (see the module
+    docstring).
     """
 
     c1_1_s: float
@@ -54,6 +66,8 @@ class MddsParams:
     h_s: float
     u_limit_v: float = 10.0
     anti_windup: bool = True
+    rest_band_rad: float = 0.0
+    rest_band_rad_s: float = 0.0
 
     def __post_init__(self) -> None:
         c1 = check_positive("c1_1_s", self.c1_1_s)
@@ -63,6 +77,8 @@ class MddsParams:
         check_positive("a_1_s", self.a_1_s, allow_zero=True)
         h = check_positive("h_s", self.h_s)
         check_positive("u_limit_v", self.u_limit_v)
+        check_positive("rest_band_rad", self.rest_band_rad, allow_zero=True)
+        check_positive("rest_band_rad_s", self.rest_band_rad_s, allow_zero=True)
         if c1 * h >= 1.0:
             raise ControlParamError(f"c1_1_s * h_s must be < 1, not {c1 * h:g}")
 
@@ -92,6 +108,9 @@ def step(params: MddsParams, state: MddsState, meas: Measurement, ref: Reference
     bh = params.b_bar * h
     omega = meas.omega_rad_s
     x1 = ref.theta_rad - meas.theta_rad
+    if ref.omega_rad_s == 0.0 and ref.alpha_rad_s2 == 0.0:  # a held set point: the rest band
+        x1 -= clamp(x1, params.rest_band_rad)
+        omega -= clamp(omega, params.rest_band_rad_s)
     x2 = ref.omega_rad_s - omega
     u_es = state.u_es_v
     if state.primed:

@@ -14,6 +14,13 @@ the float law, times counts_per_rad), the law is
     u_v    = clamp(u, ±u_limit)         command = round(u_v) in cmd_fmt, saturated
     x2*    = -sliding                   aw = u_v - u (anti-windup) or 0 (literal)
 
+with, when the design has a rest band (:class:`~deltaservo.dsp.mdds.MddsParams` ``rest_band_rad``
+δ1, ``rest_band_rad_s`` δ2; coefficients ``rest_band`` = δ1·cpr in POS_ERROR counts and
+``rest_band_v`` = δ2·h·cpr in the measurement's velocity format), e1 and the measured velocity
+θ̇·h replaced by their dead zones x - clamp(x, ±δ) on samples whose reference velocity and
+acceleration words are both exactly 0 (the float law tests θ̇d = θ̈d = 0; a reference that rounds
+to 0 words but is not 0 in float is the only case where the two differ, and it is not at rest).
+
 All divisions are in the coefficients (``g`` replaces 1/(b̄·h) and 1/b̄). The float law adds
 b̄·h·(u_v - u) to x2*, which the next sample divides by b̄·h again; here that product is folded
 into ``aw`` (b̄·h · 1/(b̄·h) = 1 exactly), so the anti-windup term is exact, not a product of two
@@ -70,7 +77,9 @@ class QMdds(qlaw.GeneratedLaw[QMddsState]):
     coefficients and the step generated for them and for the measurement formats.
 
     ``coefficients``: (g, c1h, ah, u_limit) as :class:`~deltaservo.dsp.fixed.Coefficient`
-    (raw, represented value, error). ``limit_raw`` is u_limit in PU_ACC.
+    (raw, represented value, error), and ``rest_band`` (POS_ERROR counts) when the design has a
+    rest band. ``limit_raw`` is u_limit in PU_ACC; ``band_raw``, ``band_v_raw`` the rest band's
+    position (POS_ERROR) and velocity (measurement format) half-widths (0: none).
     """
 
     params: MddsParams
@@ -84,6 +93,8 @@ class QMdds(qlaw.GeneratedLaw[QMddsState]):
     limit_raw: int
     meas_formats: MeasurementFormats
     step_fn: qlaw.StepFn[QMddsState] = field(repr=False, compare=False)
+    band_raw: int = 0
+    band_v_raw: int = 0
 
     @property
     def anti_windup(self) -> bool:
@@ -123,7 +134,9 @@ class QMdds(qlaw.GeneratedLaw[QMddsState]):
         1 shift); mac for u (1 mul, 1 add, 1 shift, 1 sat); clamp (sat); command (round, sat);
         primed only: sub e2 - x2*, mac for u_es (1 mul, 2 adds, 1 shift, 1 sat); anti-windup
         only: sub aw (+ sat); e2 aligns the velocity to COUNTS_ACC when neither input has its
-        24 fraction bits (1 shift).
+        24 fraction bits (1 shift); rest band only (worst path): the two bands loaded, two tests
+        of the reference, two of e1 and two of the velocity (6 branches) and each dead zone's
+        add or sub.
         """
         e2_frac = max(F.REF_VELOCITY.frac_bits, self.meas_formats.velocity.frac_bits)
         ops = {
@@ -143,6 +156,10 @@ class QMdds(qlaw.GeneratedLaw[QMddsState]):
         if self.anti_windup:
             ops["sub"] += 1
             ops["sat"] += 1
+        if self.band_raw or self.band_v_raw:
+            ops["sub"] += 2
+            ops["branch"] = ops.get("branch", 0) + 6
+            ops["load"] = ops.get("load", 0) + 2
         for k, v in _moves().items():
             ops[k] = ops.get(k, 0) + v
         return ops
@@ -184,19 +201,49 @@ def coefficients(
         if c.raw == 0:
             raise fx.FixedPointError(f"coefficient {c.name} = {c.value!r} rounds to 0 in {c.fmt.name}")
     g, c1h, ah, lim = (c.raw for c in coefs)
+    band = band_v = 0
+    if params.rest_band_rad or params.rest_band_rad_s:
+        band_c = fx.quantize_coefficient("rest_band", params.rest_band_rad * cpr, F.POS_ERROR)
+        vfmt = meas_formats.velocity
+        band_vc = fx.quantize_coefficient("rest_band_v", params.rest_band_rad_s * h * cpr, vfmt)
+        coefs += (band_c, band_vc)
+        band, band_v = band_c.raw, band_vc.raw
     limit_raw = lim << (F.PU_ACC.frac_bits - F.COEF_LIMIT.frac_bits)
-    fn = _generate(g, c1h, ah, limit_raw, cmd_fmt, params.anti_windup, meas_formats)
-    return QMdds(params, cpr, cmd_fmt, float(full_scale_v), coefs, g, c1h, ah, limit_raw, meas_formats, fn)
+    fn = _generate(g, c1h, ah, limit_raw, cmd_fmt, params.anti_windup, meas_formats, band, band_v)
+    return QMdds(
+        params,
+        cpr,
+        cmd_fmt,
+        float(full_scale_v),
+        coefs,
+        g,
+        c1h,
+        ah,
+        limit_raw,
+        meas_formats,
+        fn,
+        band,
+        band_v,
+    )
 
 
 def _generate(
-    g: int, c1h: int, ah: int, lim: int, cmd_fmt: fx.QFormat, anti_windup: bool, mf: MeasurementFormats
+    g: int,
+    c1h: int,
+    ah: int,
+    lim: int,
+    cmd_fmt: fx.QFormat,
+    anti_windup: bool,
+    mf: MeasurementFormats,
+    band: int = 0,
+    band_v: int = 0,
 ) -> qlaw.StepFn[QMddsState]:
     """The hot step as one function with every coefficient and shift as a literal."""
     pmax, pmin = F.PU_ACC.max_raw, F.PU_ACC.min_raw
     ew = F.POS_ERROR.word_bits
     ca = F.COUNTS_ACC.frac_bits
     ah_shift = F.COEF_AH.frac_bits + mf.velocity.frac_bits - ca
+    rest = _rest_band_src(band, band_v)
     src = (
         f"""
 def mdds_step(state, meas, ref, _S=QMddsState, _new=tuple.__new__):
@@ -206,7 +253,7 @@ def mdds_step(state, meas, ref, _S=QMddsState, _new=tuple.__new__):
     e1 = pos - {qlaw.shift_src("mp", mf.position, F.POS_ERROR.frac_bits)}
     if e1 > {(1 << (ew - 1)) - 1} or e1 < {-(1 << (ew - 1))}:
         e1 = ((e1 + {1 << (ew - 1)}) & {(1 << ew) - 1}) - {1 << (ew - 1)}
-    e2 = {qlaw.shift_src("vel", F.REF_VELOCITY, ca)} - {qlaw.shift_src("mv", mf.velocity, ca)}
+{rest}    e2 = {qlaw.shift_src("vel", F.REF_VELOCITY, ca)} - {qlaw.shift_src("mv", mf.velocity, ca)}
     sl = ({c1h} * (e1 + e2)) >> {_C1H_SHIFT}
     if primed:
         ues += aw + (({g} * (e2 - x2s)) >> {_G_SHIFT})
@@ -243,6 +290,27 @@ def mdds_step(state, meas, ref, _S=QMddsState, _new=tuple.__new__):
     return qlaw.compile_step(src, "mdds_step", QMddsState, "qmdds")
 
 
+def _rest_band_src(band: int, band_v: int) -> str:
+    """The dead zones of e1 and of the measured velocity while the reference words are at rest
+    (empty without a band)."""
+    if not (band or band_v):
+        return ""
+    return f"""    if vel == 0 and acc == 0:
+        if e1 > {band}:
+            e1 -= {band}
+        elif e1 < {-band}:
+            e1 += {band}
+        else:
+            e1 = 0
+        if mv > {band_v}:
+            mv -= {band_v}
+        elif mv < {-band_v}:
+            mv += {band_v}
+        else:
+            mv = 0
+"""
+
+
 # --- instrumented variant and cycle cost ----------------------------------------------------------
 
 
@@ -269,7 +337,7 @@ def _instrumented(
     w_op = fx.sub_op(pu, pu, pu, overflow=sat, probe=P("aw"), counter=C)
     neg_op = fx.sub_op(ca, ca, ca, probe=P("x2*"), counter=C)
     p_uv = P("u_v")
-    g, c1h, ah, lim = law.g, law.c1h, law.ah, law.limit_raw
+    g, c1h, ah, lim, band, band_v = law.g, law.c1h, law.ah, law.limit_raw, law.band_raw, law.band_v_raw
     aw_on = law.anti_windup
     moves = _moves()
 
@@ -281,6 +349,14 @@ def _instrumented(
         pos, vel, acc = ref
         qlaw.charge_moves(C, moves)
         e1 = e1_op(pos, mp)
+        if band or band_v:
+            if C is not None:
+                C.charge("load", 2)
+                C.charge("branch", 6)
+                C.charge("sub", 2)
+            if vel == 0 and acc == 0:
+                e1 = e1 - band if e1 > band else (e1 + band if e1 < -band else 0)
+                mv = mv - band_v if mv > band_v else (mv + band_v if mv < -band_v else 0)
         e2 = e2_op(vel, mv)
         sl = sl_op(c1h, s_op(e1, e2))
         if primed:

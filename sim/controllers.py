@@ -9,7 +9,7 @@ the paper's section 3.1 recovers (``tests/test_identify.py`` shows it does).
 
 | name          | law                                                                          |
 |---------------|------------------------------------------------------------------------------|
-| mdds          | MDDS eqs (30)-(36), c1 = 20, b̄ = -3·b, saturation-aware u_es (anti-windup)   |
+| mdds          | MDDS eqs (30)-(36), c1 = 20, b̄ = -margin·b, saturation-aware u_es (anti-windup) |
 | mdds-literal  | the same, literal u_es update (no anti-windup)                               |
 | tdc           | time-delay control with MDDS's equivalent gains (K_P = c1/h, K_D = c1 + 1/h) |
 | pid-paper     | the paper's PID gains (Table 1 for the step, Table 2 for the trajectory)     |
@@ -39,18 +39,33 @@ __all__ = [
     "Reference",
     "build",
     "MDDS_C1_1_S",
+    "B_BAR_MARGIN",
+    "b_bar_margin",
     "DEFAULT_ESTIMATOR",
     "velocity_estimator",
 ]
 
 #: The paper's manifold slope (Table 2: c1 = c2 = c3 = 20).
 MDDS_C1_1_S = 20.0
-#: |b̄| / b. The one-step law needs |b̄| >= 1.4·b_true with backward-difference velocity and no
-#: latency (docs/control.md); b rises about 19 % with the arms at -1 rad, and the bit-true loop adds
-#: one plant step (100 µs) of latency. With 2.0 the delayed loop falls into a ±10 V limit cycle on
-#: the step; 3.0 is stable with and without the latency, and smoother (docs/experiments.md).
-B_BAR_MARGIN = 3.0
-#: the measurement stage's estimator (the only one today: the backward difference)
+#: |b̄| / b per estimator: the margin is part of the design chosen with the estimator (issue 12
+#: item 5; the table in docs/experiments.md, "Choice of b̄ per estimator", model backend with its
+#: one plant step of command latency). The one-step law needs |b̄| >= 1.4·b_true with
+#: backward-difference velocity and no latency (docs/control.md); b rises about 19 % with the arms
+#: at -1 rad. backdiff: 2.0 falls into a ±10 V limit cycle on the delayed step, 3.0 is stable.
+#: mtdiff: unstable at 2.0, marginal at 2.5 (TV(u) 85-120 V); 6.0 halves the tuned PID's TV(u) on
+#: Experiment 2 at <= 0.02 mrad and gives the 4 Hz path its lowest error. mt lags more (the edge
+#: age): only 6.0 brings it near 0.03 mrad.
+B_BAR_MARGIN: dict[str, float] = {"backdiff": 3.0, "mt": 6.0, "mtdiff": 6.0}
+#: MDDS's rest band per estimator (dsp/mdds.py): dead zones on the position error [counts] and on
+#: the measured velocity [counts/sample] while the reference is at rest, against the limit cycle at
+#: rest (docs/experiments.md, "Limit cycle at rest"); (0, 0): none. backdiff keeps the paper's law
+#: (its figures unchanged); mt is not recommended and was not tuned for it.
+REST_BAND_COUNTS: dict[str, tuple[float, float]] = {
+    "backdiff": (0.0, 0.0),
+    "mt": (0.0, 0.0),
+    "mtdiff": (3.0, 0.75),
+}
+#: the measurement stage's default estimator
 DEFAULT_ESTIMATOR = "backdiff"
 
 P = TypeVar("P")  # a law's parameters
@@ -77,14 +92,30 @@ def _design_model(exp: Experiment, params: RobotParams, theta0_rad) -> tuple[np.
     return joint_first_order_model(params, theta0_rad)
 
 
-def _mdds_params(a: float, b: float, params: RobotParams, anti_windup: bool) -> mdds.MddsParams:
+def b_bar_margin(estimator: str) -> float:
+    """|b̄| / b of the MDDS/TDC design fed by ``estimator`` (a name of
+    :data:`deltaservo.dsp.measure.ESTIMATORS`); one-line ValueError for an unknown name."""
+    try:
+        return B_BAR_MARGIN[estimator]
+    except KeyError:
+        raise ValueError(
+            f"no b̄ margin for estimator {estimator!r}; known: {', '.join(B_BAR_MARGIN)}"
+        ) from None
+
+
+def _mdds_params(
+    a: float, b: float, params: RobotParams, anti_windup: bool, estimator: str
+) -> mdds.MddsParams:
+    band_counts, band_counts_per_sample = REST_BAND_COUNTS.get(estimator, (0.0, 0.0))
     return mdds.MddsParams(
         c1_1_s=MDDS_C1_1_S,
-        b_bar=mdds.choose_b_bar(b, B_BAR_MARGIN),
+        b_bar=mdds.choose_b_bar(b, b_bar_margin(estimator)),
         a_1_s=a,
         h_s=params.control_period_s,
         u_limit_v=params.drive.command_limit_v,
         anti_windup=anti_windup,
+        rest_band_rad=band_counts / params.counts_per_rad,
+        rest_band_rad_s=band_counts_per_sample / (params.counts_per_rad * params.control_period_s),
     )
 
 
@@ -92,7 +123,9 @@ def _mdds(anti_windup: bool) -> LawFactory:
     def make(
         exp: Experiment, params: RobotParams, a: float, b: float, est: FloatEstimator[float]
     ) -> JointLaw[mdds.MddsParams, mdds.MddsState]:
-        return JointLaw("mdds", mdds.step, mdds.initial_state, _mdds_params(a, b, params, anti_windup), est)
+        return JointLaw(
+            "mdds", mdds.step, mdds.initial_state, _mdds_params(a, b, params, anti_windup, est.name), est
+        )
 
     return make
 
@@ -100,7 +133,9 @@ def _mdds(anti_windup: bool) -> LawFactory:
 def _tdc(
     exp: Experiment, params: RobotParams, a: float, b: float, est: FloatEstimator[float]
 ) -> JointLaw[tdc.TdcParams, tdc.TdcState]:
-    return JointLaw("tdc", tdc.step, tdc.initial_state, tdc.from_mdds(_mdds_params(a, b, params, True)), est)
+    return JointLaw(
+        "tdc", tdc.step, tdc.initial_state, tdc.from_mdds(_mdds_params(a, b, params, True, est.name)), est
+    )
 
 
 def _pid_paper(

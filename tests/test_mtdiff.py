@@ -121,11 +121,17 @@ def _tv_and_rms(r, j):
     return float(np.abs(np.diff(u)).sum()), float(np.sqrt(np.mean(e**2)) * 1e3)
 
 
-def test_mdds_with_mtdiff_moves_its_command_several_times_less_than_with_backdiff_or_mt_on_experiment2():
+def test_mdds_with_mtdiff_moves_its_command_several_times_less_than_with_backdiff_or_mt_on_experiment2(
+    monkeypatch,
+):
     """Experiment 2 on the bit-true model backend (edges at their physical times), the first
     0.5 s: MDDS with mtdiff has under a third of backdiff's TV(u) on every joint at an error no
-    worse than 1.2× backdiff's; with mt it is rougher than backdiff (the lag of the edge age)."""
+    worse than 1.2× backdiff's; with mt it is rougher than backdiff (the lag of the edge age).
+    All three at backdiff's margin |b̄| = 3b (the comparison of the estimators alone)."""
     from deltaservo.sim import controllers
+
+    for v in ("mt", "mtdiff"):
+        monkeypatch.setitem(controllers.B_BAR_MARGIN, v, controllers.B_BAR_MARGIN["backdiff"])
     from deltaservo.sim.experiments import EXPERIMENTS
     from deltaservo.sim.model_loop import run_model
     from deltaservo.sim.params import RobotParams
