@@ -191,7 +191,7 @@ def coefficients(
     check_measurement_formats(meas_formats)
     h = params.h_s
     g_value = 1.0 / (-params.b_bar * h * h * cpr * full_scale_v)
-    coefs = (
+    coefs: tuple[fx.Coefficient, ...] = (
         fx.quantize_coefficient("g", g_value, F.COEF_G),
         fx.quantize_coefficient("c1h", params.c1_1_s * h, F.COEF_C1H),
         fx.quantize_coefficient("ah", params.a_1_s * h, F.COEF_AH),
