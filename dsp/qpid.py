@@ -290,9 +290,9 @@ def _instrumented(
     on_meas = p.derivative_on == "measurement"
     e_op = fx.sub_op(F.REF_POSITION, mf.position, F.POS_ERROR, probe=P("e"), counter=C)
     r_op = (
-        fx.sub_op(F.REF_VELOCITY, mf.velocity, _CA, probe=P("rate"), counter=C)
+        fx.sub_op(F.REF_VELOCITY, mf.velocity, _CA, probe=P("e_rate"), counter=C)
         if on_meas
-        else fx.sub_op(F.POS_ERROR, F.POS_ERROR, _CA, probe=P("rate"), counter=C)
+        else fx.sub_op(F.POS_ERROR, F.POS_ERROR, _CA, probe=P("e_rate"), counter=C)
     )
     d_op = fx.mul_op(F.COEF_KD, _CA, _PU, overflow=sat, probe=P("d_raw"), counter=C)
     dd_op = fx.sub_op(_PU, _PU, _PU, overflow=sat, probe=P("d-d_prev"), counter=C)

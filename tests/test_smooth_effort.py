@@ -42,6 +42,18 @@ def _run(name, controller, estimator, duration_s, params=None):
             return run_model(exp, controller, params)
 
 
+def _run_instrumented(name, controller, estimator, duration_s):
+    from deltaservo.sim.model_loop import HdlModelPort, run_model_with
+
+    exp = dataclasses.replace(EXPERIMENTS[name], duration_s=duration_s)
+    kw = dict(fpga_factory=lambda rm, pins: HdlModelPort(rm, pins, 1000.0), instrument=True)
+    try:
+        return run_model_with(exp, controller, RobotParams(), estimator=estimator, **kw)
+    except TypeError:  # before the estimator parameter: the process-wide switch
+        with getattr(controllers, "velocity_estimator")(estimator):  # noqa: B009
+            return run_model_with(exp, controller, RobotParams(), **kw)
+
+
 def _tv(run, last_s=None):
     u = run.u_v if last_s is None else run.u_v[run.t_s >= run.t_s[-1] - last_s]
     return np.abs(np.diff(u, axis=0)).sum(axis=0)
@@ -175,6 +187,14 @@ def test_rest_band_law_translates_to_c_that_equals_the_python_step(tmp_path, mon
         st2, cmd = law.step(st, meas, ref)
         assert sil.law(0, meas, ref) == cmd
         st = st2
+
+
+def test_an_instrumented_pid_fed_by_mtdiff_has_its_own_probe_sites():
+    """The estimator's and the law's probes share the axis prefix: the PID's error-rate site is
+    not mt's ``rate`` (SQ2.30 counts/clock), so the instrumented run records both."""
+    r = _run_instrumented("trajectory", "pid-tuned", "mtdiff", 0.02)
+    sites = {line.split()[0] for line in r.meta.range_report.splitlines()[2:] if line.strip()}
+    assert {"axis0.rate", "axis0.e_rate"} <= sites
 
 
 # --- closed loop, model backend -----------------------------------------------------------------
