@@ -137,10 +137,7 @@ def test_mdds_with_mtdiff_moves_its_command_several_times_less_than_with_backdif
     from deltaservo.sim.params import RobotParams
 
     exp = dataclasses.replace(EXPERIMENTS["trajectory"], duration_s=0.5)
-    runs = {}
-    for v in ("backdiff", "mt", "mtdiff"):
-        with controllers.velocity_estimator(v):
-            runs[v] = run_model(exp, "mdds", RobotParams())
+    runs = {v: run_model(exp, "mdds", RobotParams(), estimator=v) for v in ("backdiff", "mt", "mtdiff")}
     for j in range(3):
         tv_bd, rms_bd = _tv_and_rms(runs["backdiff"], j)
         tv_mt, _ = _tv_and_rms(runs["mt"], j)
