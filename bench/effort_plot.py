@@ -14,7 +14,6 @@ import sys
 import numpy as np
 
 from deltaservo.common import write_bytes_atomic
-from deltaservo.sim import controllers
 from deltaservo.sim.experiments import EXPERIMENTS
 from deltaservo.sim.model_loop import run_model
 from deltaservo.sim.params import RobotParams, load_params
@@ -23,13 +22,8 @@ RUNS = (("mdds", "backdiff"), ("mdds", "mtdiff"), ("pid-tuned", "backdiff"))
 
 
 def run_with(exp, controller, params, estimator):
-    """The model backend's run with ``estimator`` (an explicit parameter once the loops take one;
-    the process-wide switch before)."""
-    try:
-        return run_model(exp, controller, params, estimator=estimator)
-    except TypeError:  # run_model without ``estimator=``
-        with controllers.velocity_estimator(estimator):  # type: ignore[attr-defined]
-            return run_model(exp, controller, params)
+    """The model backend's run of ``controller`` with ``estimator``."""
+    return run_model(exp, controller, params, estimator=estimator)
 
 
 def main(argv):

@@ -21,13 +21,8 @@ from deltaservo.sim.params import RobotParams, load_params
 
 
 def run_mdds(exp, params, estimator, controller="mdds"):
-    """The model backend's run of ``controller`` with ``estimator`` (an explicit parameter once the
-    loops take one; the process-wide switch before)."""
-    try:
-        return run_model(exp, controller, params, estimator=estimator)
-    except TypeError:  # run_model without ``estimator=``: the switch of sim/controllers.py
-        with controllers.velocity_estimator(estimator):  # type: ignore[attr-defined]
-            return run_model(exp, controller, params)
+    """The model backend's run of ``controller`` with ``estimator``."""
+    return run_model(exp, controller, params, estimator=estimator)
 
 
 def figures(run):

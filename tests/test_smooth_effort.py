@@ -30,16 +30,12 @@ BAND_COUNTS, BAND_V_COUNTS = 3.0, 0.75
 
 
 def _run(name, controller, estimator, duration_s, params=None):
-    """The model backend's run (estimator as a parameter once the loops take one)."""
+    """The model backend's run of ``name`` shortened to ``duration_s``."""
     from deltaservo.sim.model_loop import run_model
 
     exp = dataclasses.replace(EXPERIMENTS[name], duration_s=duration_s)
     params = params if params is not None else RobotParams()
-    try:
-        return run_model(exp, controller, params, estimator=estimator)
-    except TypeError:  # before the estimator parameter: the process-wide switch
-        with getattr(controllers, "velocity_estimator")(estimator):  # noqa: B009
-            return run_model(exp, controller, params)
+    return run_model(exp, controller, params, estimator=estimator)
 
 
 def _run_instrumented(name, controller, estimator, duration_s):
@@ -47,11 +43,7 @@ def _run_instrumented(name, controller, estimator, duration_s):
 
     exp = dataclasses.replace(EXPERIMENTS[name], duration_s=duration_s)
     kw = dict(fpga_factory=lambda rm, pins: HdlModelPort(rm, pins, 1000.0), instrument=True)
-    try:
-        return run_model_with(exp, controller, RobotParams(), estimator=estimator, **kw)
-    except TypeError:  # before the estimator parameter: the process-wide switch
-        with getattr(controllers, "velocity_estimator")(estimator):  # noqa: B009
-            return run_model_with(exp, controller, RobotParams(), **kw)
+    return run_model_with(exp, controller, RobotParams(), estimator=estimator, **kw)
 
 
 def _tv(run, last_s=None):
