@@ -14,10 +14,13 @@ the paper's section 3.1 recovers (``tests/test_identify.py`` shows it does).
 | tdc           | time-delay control with MDDS's equivalent gains (K_P = c1/h, K_D = c1 + 1/h) |
 | pid-paper     | the paper's PID gains (Table 1 for the step, Table 2 for the trajectory)     |
 | pid-tuned     | pole-placement PID on b/(s(s+a)) with feed-forward and anti-windup           |
+| adrc          | linear ADRC, ωc = the tuned PID's bandwidth, ωo = 5·ωc, b0 = b               |
+| ctc           | computed torque on the Codourey model along the reference, PD (float only)   |
 """
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from contextvars import ContextVar
@@ -26,9 +29,10 @@ from typing import Any, Generic, TypeVar
 
 import numpy as np
 
-from deltaservo.dsp import mdds, pid, tdc
+from deltaservo.dsp import adrc, ctc, mdds, pid, tdc
 from deltaservo.dsp.control import Reference
 from deltaservo.dsp.measure import FloatEstimator, Measurement, float_estimator
+from deltaservo.sim import dynamics
 from deltaservo.sim.dynamics import joint_first_order_model
 from deltaservo.sim.experiments import Experiment
 from deltaservo.sim.params import RobotParams
@@ -118,12 +122,70 @@ def _pid_tuned(
     return JointLaw("pid-tuned", pid.step, pid.initial_state, p, est)
 
 
+# --- baselines of issue 13 (docs/control.md, "ADRC" and "CTC"): the tuned PID's bandwidth -------
+
+
+#: the tuned PID's ω (its default, so that the baselines follow a change of the PID's rule)
+_PID_BANDWIDTH_RAD_S = float(inspect.signature(pid.tuned_params).parameters["bandwidth_rad_s"].default)
+
+
+def _adrc(
+    exp: Experiment, params: RobotParams, a: float, b: float, est: FloatEstimator[float]
+) -> JointLaw[adrc.AdrcParams, adrc.AdrcState]:
+    p = adrc.design(
+        b,
+        bandwidth_rad_s=_PID_BANDWIDTH_RAD_S,
+        h_s=params.control_period_s,
+        u_limit_v=params.drive.command_limit_v,
+    )
+    return JointLaw("adrc", adrc.step, adrc.initial_state, p, est)
+
+
+def _ctc(joint: int) -> LawFactory:
+    """CTC of ``joint``: the Codourey model evaluated along the experiment's reference."""
+
+    def make(
+        exp: Experiment, params: RobotParams, a: float, b: float, est: FloatEstimator[float]
+    ) -> JointLaw[ctc.CtcParams, ctc.CtcState]:
+        from deltaservo.sim.experiments import reference_track
+
+        ref = reference_track(exp, params)
+        th, om, al = ref.theta_rad, ref.omega_rad_s, ref.alpha_rad_s2
+        m = dynamics.mass_matrix(params, th)
+        d = params.drive
+        tau = (
+            np.einsum("kij,kj->ki", m, al)
+            + dynamics.coriolis_torque_nm(params, th, om)
+            + dynamics.gravity_torque_nm(params, th)
+            + d.coulomb_nm * np.tanh(om / d.coulomb_smoothing_rad_s)
+        )
+        w = _PID_BANDWIDTH_RAD_S
+        p = ctc.CtcParams(
+            tuple(tau[:, joint].tolist()),
+            tuple(m[:, joint, joint].tolist()),
+            d.damping_nm_s_rad,
+            d.torque_per_volt_nm_v,
+            kp_1_s2=w * w,
+            kd_1_s=2.0 * w,
+            h_s=params.control_period_s,
+            u_limit_v=d.command_limit_v,
+        )
+        return JointLaw("ctc", ctc.step, ctc.initial_state, p, est)
+
+    return make
+
+
+#: controllers whose law differs per joint: name -> factory of joint j's factory
+PER_JOINT: dict[str, Callable[[int], LawFactory]] = {"ctc": _ctc}
+
 CONTROLLERS: dict[str, LawFactory] = {
     "mdds": _mdds(True),
     "mdds-literal": _mdds(False),
     "tdc": _tdc,
     "pid-paper": _pid_paper,
     "pid-tuned": _pid_tuned,
+    "adrc": _adrc,
+    "ctc": _ctc(0),  # build() asks PER_JOINT for joints 1 and 2
 }
 
 
@@ -155,7 +217,7 @@ def build(
     a, b = _design_model(exp, params, theta0_rad)
     est = estimator if estimator is not None else _ESTIMATOR.get()
     return [
-        CONTROLLERS[name](
+        (PER_JOINT[name](j) if name in PER_JOINT else CONTROLLERS[name])(
             exp,
             params,
             float(a[j]),
