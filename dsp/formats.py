@@ -50,6 +50,8 @@ __all__ = [
     "COEF_KFF_VEL",
     "COEF_KFF_ACC",
     "COEF_FRACTION",
+    "COEF_ESO_L2",
+    "COEF_ADRC_B",
     "SignalFormat",
     "FORMATS",
     "formats_table",
@@ -109,8 +111,13 @@ COEF_KD = UQ(-4, 36)
 COEF_KFF_VEL = SQ(-3, 35)
 #: PID kff_acc/(h²·counts_per_rad·full_scale): pu per count/sample² (signed)
 COEF_KFF_ACC = SQ(2, 30)
-#: fractions in [0, 1]: PID derivative filter h/(Tf + h), back-calculation h/Tt
+#: fractions in [0, 1]: PID derivative filter h/(Tf + h), back-calculation h/Tt; ADRC ESO gains
+#: l1 = 1 - β³ and l3·h² = (1 - β)³, control gains kp·h² = ωc²·h² and kd·h = 2ωc·h
 COEF_FRACTION = UQ(1, 31)
+#: ADRC ESO gain l2·h = 1.5·(1 - β)²·(1 + β), in [0, 3) (β = exp(-ωo·h) in (0, 1))
+COEF_ESO_L2 = UQ(2, 30)
+#: ADRC b0·h²·cpr·FS: counts/sample² per pu (32.3 for the paper's robot at 1 kHz; < 1024)
+COEF_ADRC_B = UQ(10, 22)
 
 
 class SignalFormat(NamedTuple):
@@ -149,7 +156,9 @@ FORMATS: tuple[SignalFormat, ...] = (
         "pu of full scale",
         "output: passed in by the caller (hdl.formats: SQ1.15, ±10 V)",
     ),
-    SignalFormat("g", COEF_G, "pu/count", "MDDS 1/(-b̄·h²·cpr·FS)"),
+    SignalFormat("z1", REF_POSITION, "counts", "ADRC observed position (wraps with the counter)"),
+    SignalFormat("z2, z3", COUNTS_ACC, "counts/sample, counts/sample²", "ADRC observed θ̇·h and f·h²"),
+    SignalFormat("g", COEF_G, "pu/count", "MDDS 1/(-b̄·h²·cpr·FS); ADRC 1/(b0·h²·cpr·FS)"),
     SignalFormat("c1h", COEF_C1H, "1", "MDDS c1·h"),
     SignalFormat("ah", COEF_AH, "1", "MDDS a·h"),
     SignalFormat("u_limit", COEF_LIMIT, "pu", "u_limit_v / FS"),
@@ -158,7 +167,11 @@ FORMATS: tuple[SignalFormat, ...] = (
     SignalFormat("kd", COEF_KD, "pu/(count/sample)", "PID kd/(h·cpr·FS)"),
     SignalFormat("kff_vel", COEF_KFF_VEL, "pu/(count/sample)", "PID kff_vel/(h·cpr·FS)"),
     SignalFormat("kff_acc", COEF_KFF_ACC, "pu/(count/sample²)", "PID kff_acc/(h²·cpr·FS)"),
-    SignalFormat("d_filter, kt", COEF_FRACTION, "1", "PID h/(Tf+h), h/Tt"),
+    SignalFormat(
+        "d_filter, kt, l1, l3, kp_h2, kd_h", COEF_FRACTION, "1", "PID h/(Tf+h), h/Tt; ADRC ESO and PD gains"
+    ),
+    SignalFormat("l2", COEF_ESO_L2, "1", "ADRC ESO l2·h"),
+    SignalFormat("b0", COEF_ADRC_B, "counts/sample² per pu", "ADRC b0·h²·cpr·FS"),
 )
 
 

@@ -116,6 +116,10 @@ def _fixed_point_law(
         return qmdds.coefficients(law.params, counts_per_rad, cmd_fmt, COMMAND_FULL_SCALE_V, meas_formats)
     if isinstance(law.params, pid.PidParams):
         return qpid.coefficients(law.params, counts_per_rad, cmd_fmt, COMMAND_FULL_SCALE_V, meas_formats)
+    from deltaservo.dsp import adrc, qadrc
+
+    if isinstance(law.params, adrc.AdrcParams):
+        return qadrc.coefficients(law.params, counts_per_rad, cmd_fmt, COMMAND_FULL_SCALE_V, meas_formats)
     raise ModelLoopError(
         f"controller {law.name!r} has no fixed-point implementation (parameters {type(law.params).__name__})"
     )
