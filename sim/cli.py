@@ -29,6 +29,7 @@ COMMANDS = {
     "export-coeffs": "export_coeffs",
     "export-firmware": "export_firmware",
     "cosim": "cosim",
+    "study": "study",
 }
 
 

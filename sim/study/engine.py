@@ -1,0 +1,152 @@
+"""Running a study's tasks: where (in this process, local processes, a Dask cluster), and so that
+nothing finished is lost.
+
+Each finished task's rows are written at once, atomically, to ``<out>/runs/<key>.json``
+(:func:`deltaservo.common.write_text_atomic`; the key names everything that decides the rows,
+:func:`~deltaservo.sim.study.tasks.task_key`). A second run of the same spec finds them and runs
+only what is missing; a Ctrl-C loses at most the tasks in flight. The results are assembled from
+those files afterwards (:mod:`deltaservo.sim.study.output`).
+
+Executors: ``workers`` = 1 runs in this process; ``workers`` > 1 a
+:class:`concurrent.futures.ProcessPoolExecutor`; ``scheduler`` = "tcp://HOST:PORT" a Dask
+distributed cluster through its :class:`concurrent.futures`-style executor (``dask[distributed]``,
+the ``study`` extra). The rows do not depend on which: :func:`run_task` is a pure function of its
+task, computed the same way everywhere.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import contextlib
+import json
+import math
+import sys
+import time
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+from deltaservo.common import write_text_atomic
+from deltaservo.sim.study.tasks import Task, run_task, task_key
+
+__all__ = ["RUNS", "pending", "load_rows", "execute", "connect", "SchedulerError"]
+
+#: the folder of finished tasks inside the output folder
+RUNS = "runs"
+
+
+class SchedulerError(ValueError):
+    """The Dask scheduler cannot be reached or used (one line naming the address)."""
+
+
+def _path(out: Path, task: Task) -> Path:
+    return out / RUNS / f"{task_key(task)}.json"
+
+
+def _read(path: Path) -> list[dict[str, Any]] | None:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None  # missing, or cut short by an earlier crash of the file system: run again
+    return data.get("rows") if isinstance(data, dict) else None
+
+
+def pending(out: Path, tasks: Sequence[Task]) -> list[Task]:
+    """The tasks without a readable finished file in ``out``."""
+    return [t for t in tasks if _read(_path(out, t)) is None]
+
+
+def load_rows(out: Path, tasks: Sequence[Task]) -> list[dict[str, Any]]:
+    """Every finished task's rows, in the tasks' order (tasks not finished are skipped)."""
+    rows: list[dict[str, Any]] = []
+    for t in tasks:
+        r = _read(_path(out, t))
+        if r is not None:
+            rows.extend(r)
+    return rows
+
+
+def _clean(o: Any) -> Any:
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return o
+
+
+def _save(out: Path, task: Task, rows: list[dict[str, Any]]) -> None:
+    rows = [{k: _clean(v) for k, v in r.items()} for r in rows]
+    write_text_atomic(_path(out, task), json.dumps({"key": task_key(task), "rows": rows}, indent=1) + "\n")
+
+
+def connect(address: str):
+    """A Dask :class:`distributed.Client` for ``address`` ("tcp://HOST:PORT"), or a one-line
+    :class:`SchedulerError` naming it when it cannot be reached within 10 s."""
+    if not isinstance(address, str) or not address.startswith(("tcp://", "tls://", "inproc://")):
+        raise SchedulerError(f"--scheduler must be an address like tcp://HOST:PORT, not {address!r}")
+    try:
+        from distributed import Client
+    except ImportError:
+        raise SchedulerError(
+            "--scheduler needs dask[distributed] (pip install 'deltaservo[study]')"
+        ) from None
+    try:
+        return Client(address, timeout="10s")
+    except (OSError, TimeoutError) as exc:
+        raise SchedulerError(
+            f"--scheduler {address}: cannot reach the scheduler ({type(exc).__name__})"
+        ) from None
+
+
+@contextlib.contextmanager
+def _executor(workers: int, client) -> Iterator[cf.Executor | None]:
+    if client is not None:
+        yield client.get_executor(pure=False)
+    elif workers > 1:
+        with cf.ProcessPoolExecutor(max_workers=workers) as ex:
+            try:
+                yield ex
+            except BaseException:
+                ex.shutdown(wait=False, cancel_futures=True)
+                raise
+    else:
+        yield None
+
+
+def execute(
+    out: Path,
+    tasks: Sequence[Task],
+    *,
+    workers: int = 1,
+    client=None,
+    progress: bool = True,
+    on_done: Callable[[Task, list[dict[str, Any]]], None] | None = None,
+) -> int:
+    """Run ``tasks`` (those still pending: the caller filters) and save each as it finishes;
+    returns how many ran. A progress bar with an ETA on a terminal (stderr)."""
+    from tqdm import tqdm
+
+    (out / RUNS).mkdir(parents=True, exist_ok=True)
+    bar = tqdm(total=len(tasks), desc="study", unit="run", disable=not (progress and sys.stderr.isatty()))
+    done = 0
+    t0 = time.perf_counter()
+    with bar, _executor(workers, client) as ex:
+        if ex is None:
+            for t in tasks:
+                rows = run_task(t)
+                _save(out, t, rows)
+                done += 1
+                bar.update(1)
+                if on_done is not None:
+                    on_done(t, rows)
+        else:
+            futures = {ex.submit(run_task, t): t for t in tasks}
+            for f in cf.as_completed(futures):
+                t = futures[f]
+                rows = f.result()
+                _save(out, t, rows)
+                done += 1
+                bar.update(1)
+                if on_done is not None:
+                    on_done(t, rows)
+    if not bar.disable:
+        print(f"study: {done} runs in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    return done
