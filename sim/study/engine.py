@@ -33,6 +33,8 @@ __all__ = ["RUNS", "pending", "load_rows", "execute", "connect", "SchedulerError
 
 #: the folder of finished tasks inside the output folder
 RUNS = "runs"
+#: how long to wait for the Dask scheduler before giving up [s]
+CONNECT_TIMEOUT_S = 10.0
 
 
 class SchedulerError(ValueError):
@@ -79,7 +81,7 @@ def _save(out: Path, task: Task, rows: list[dict[str, Any]]) -> None:
 
 def connect(address: str):
     """A Dask :class:`distributed.Client` for ``address`` ("tcp://HOST:PORT"), or a one-line
-    :class:`SchedulerError` naming it when it cannot be reached within 10 s."""
+    :class:`SchedulerError` naming it when it cannot be reached within :data:`CONNECT_TIMEOUT_S`."""
     if not isinstance(address, str) or not address.startswith(("tcp://", "tls://", "inproc://")):
         raise SchedulerError(f"--scheduler must be an address like tcp://HOST:PORT, not {address!r}")
     try:
@@ -89,7 +91,7 @@ def connect(address: str):
             "--scheduler needs dask[distributed] (pip install 'deltaservo[study]')"
         ) from None
     try:
-        return Client(address, timeout="10s")
+        return Client(address, timeout=f"{CONNECT_TIMEOUT_S}s")
     except (OSError, TimeoutError) as exc:
         raise SchedulerError(
             f"--scheduler {address}: cannot reach the scheduler ({type(exc).__name__})"
