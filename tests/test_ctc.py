@@ -66,7 +66,8 @@ def test_ctc_tracks_experiment_2_on_the_float_backend_within_0_05_mrad_rms():
 
 def test_ctc_loses_its_edge_when_the_payload_differs_from_its_model():
     # designed on the nominal robot, run on a robot carrying 0.5 kg more: the model's inverse
-    # is wrong, the error grows by an order of magnitude (what the study measures)
+    # is wrong and the PD has no integral to absorb the gravity error: from 0.005-0.009 mrad
+    # to about 5 mrad RMS (seen on main), worse than the tuned PID's 1 mrad (what the study shows)
     from deltaservo.sim import controllers
     from deltaservo.sim.loop import float_control
     from deltaservo.sim.skeleton import FloatBackend, Schedule
@@ -81,4 +82,4 @@ def test_ctc_loses_its_edge_when_the_payload_differs_from_its_model():
     )
     err = s.ref.theta_rad - log.counts / heavy.counts_per_rad
     rms_mrad = float((err**2).mean() ** 0.5) * 1e3
-    assert rms_mrad > 0.05
+    assert rms_mrad > 1.0
