@@ -174,3 +174,17 @@ def test_local_processes_give_the_rows_of_the_in_process_run(tmp_path):
     saved = json.loads(next((tmp_path / "two" / engine.RUNS).iterdir()).read_text())
     assert set(saved) == {"key", "rows"}
     assert os.environ.get("DASK_SCHEDULER_ADDRESS") is None
+
+
+def test_a_batched_study_gives_the_rows_of_single_runs(tmp_path):
+    # PID and ADRC are smooth laws: the batch backend gives their counts exactly (tests/test_batch.py)
+    text = (
+        TINY.replace('experiment = "step"', 'experiment = "trajectory"')
+        .replace('["mdds", "adrc"]', '["pid-tuned", "adrc"]')
+        .replace("duration_s = 0.15", "duration_s = 0.05")
+    )
+    spec = _spec(tmp_path, text)
+    run_study(spec, tmp_path / "one", progress=False, plots=False)
+    run_study(spec, tmp_path / "batch", batch=4, progress=False, plots=False)
+    assert _without_wall(_rows(tmp_path / "batch")) == _without_wall(_rows(tmp_path / "one"))
+    assert len(engine.units(tasks_of(load_spec(spec)), 4)) == 2

@@ -14,6 +14,14 @@ def add_arguments(parser):
         metavar="tcp://HOST:PORT",
         help="run on a Dask distributed cluster at this address instead of local processes",
     )
+    parser.add_argument(
+        "--batch",
+        type=int,
+        default=1,
+        metavar="N",
+        help="float backend: step up to N variants of one controller together (batch backend; "
+        "faster from about N = 64; default: %(default)s, one at a time)",
+    )
     parser.add_argument("--no-plots", action="store_true", help="write the tables only")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
 
@@ -28,6 +36,7 @@ def run(args) -> int:
         args.out,
         workers=args.workers,
         scheduler=args.scheduler,
+        batch=args.batch,
         plots=not args.no_plots,
         progress=not args.quiet,
     )

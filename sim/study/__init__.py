@@ -53,14 +53,18 @@ def run_study(
     *,
     workers: int = 1,
     scheduler: str | None = None,
+    batch: int = 1,
     plots: bool = True,
     progress: bool = True,
 ) -> list[dict]:
-    """Run (or resume) the study of ``spec_path`` into ``out``; returns the rows. Bad input is a
-    one-line ValueError before anything is written."""
+    """Run (or resume) the study of ``spec_path`` into ``out``; returns the rows. ``batch`` > 1
+    steps float-backend variants of one controller together (:mod:`deltaservo.sim.batch`).
+    Bad input is a one-line ValueError before anything is written."""
     spec = load_spec(spec_path)
     if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= 256:
         raise ValueError(f"--workers must be an integer in 1..256, not {workers!r}")
+    if isinstance(batch, bool) or not isinstance(batch, int) or not 1 <= batch <= 100_000:
+        raise ValueError(f"--batch must be an integer in 1..100000, not {batch!r}")
     check_spec(spec)
     out_dir = Path(out)
     check_output_folder(out_dir)
@@ -77,7 +81,7 @@ def run_study(
                 file=sys.stderr,
             )
         if todo:
-            execute(out_dir, todo, workers=workers, client=client, progress=progress)
+            execute(out_dir, todo, workers=workers, client=client, batch=batch, progress=progress)
     finally:
         if client is not None:
             client.close()

@@ -27,9 +27,9 @@ from pathlib import Path
 from typing import Any
 
 from deltaservo.common import write_text_atomic
-from deltaservo.sim.study.tasks import Task, run_task, task_key
+from deltaservo.sim.study.tasks import Task, batch_group, run_task, run_tasks_batch, task_key
 
-__all__ = ["RUNS", "pending", "load_rows", "execute", "connect", "SchedulerError"]
+__all__ = ["RUNS", "pending", "load_rows", "execute", "connect", "units", "run_unit", "SchedulerError"]
 
 #: the folder of finished tasks inside the output folder
 RUNS = "runs"
@@ -98,6 +98,34 @@ def connect(address: str):
         ) from None
 
 
+def units(tasks: Sequence[Task], batch: int) -> list[list[Task]]:
+    """The tasks in units of work: alone, or (``batch`` > 1) up to ``batch`` tasks of one
+    :func:`~deltaservo.sim.study.tasks.batch_group` together, in the tasks' order."""
+    if batch <= 1:
+        return [[t] for t in tasks]
+    groups: dict[tuple, list[Task]] = {}
+    alone: list[list[Task]] = []
+    for t in tasks:
+        g = batch_group(t)
+        if g is None:
+            alone.append([t])
+        else:
+            groups.setdefault(g, []).append(t)
+    out = [ts[i : i + batch] for ts in groups.values() for i in range(0, len(ts), batch)]
+    return out + alone
+
+
+def run_unit(unit: list[Task]) -> list[list[dict[str, Any]]]:
+    """Each task's rows: one task by :func:`run_task`, several by the batch backend (one task
+    at a time again if the batch itself fails)."""
+    if len(unit) == 1:
+        return [run_task(unit[0])]
+    try:
+        return run_tasks_batch(unit)
+    except Exception:  # noqa: BLE001 (the single runs then say what is wrong, task by task)
+        return [run_task(t) for t in unit]
+
+
 @contextlib.contextmanager
 def _executor(workers: int, client) -> Iterator[cf.Executor | None]:
     if client is not None:
@@ -119,36 +147,38 @@ def execute(
     *,
     workers: int = 1,
     client=None,
+    batch: int = 1,
     progress: bool = True,
     on_done: Callable[[Task, list[dict[str, Any]]], None] | None = None,
 ) -> int:
     """Run ``tasks`` (those still pending: the caller filters) and save each as it finishes;
-    returns how many ran. A progress bar with an ETA on a terminal (stderr)."""
+    returns how many ran. ``batch`` > 1: float-backend variants in batches of that size
+    (:func:`units`). A progress bar with an ETA on a terminal (stderr)."""
     from tqdm import tqdm
 
     (out / RUNS).mkdir(parents=True, exist_ok=True)
     bar = tqdm(total=len(tasks), desc="study", unit="run", disable=not (progress and sys.stderr.isatty()))
     done = 0
     t0 = time.perf_counter()
+    work = units(tasks, batch)
+
+    def finish(unit: list[Task], results: list[list[dict[str, Any]]]) -> None:
+        nonlocal done
+        for t, rows in zip(unit, results):
+            _save(out, t, rows)
+            done += 1
+            bar.update(1)
+            if on_done is not None:
+                on_done(t, rows)
+
     with bar, _executor(workers, client) as ex:
         if ex is None:
-            for t in tasks:
-                rows = run_task(t)
-                _save(out, t, rows)
-                done += 1
-                bar.update(1)
-                if on_done is not None:
-                    on_done(t, rows)
+            for unit in work:
+                finish(unit, run_unit(unit))
         else:
-            futures = {ex.submit(run_task, t): t for t in tasks}
+            futures = {ex.submit(run_unit, unit): unit for unit in work}
             for f in cf.as_completed(futures):
-                t = futures[f]
-                rows = f.result()
-                _save(out, t, rows)
-                done += 1
-                bar.update(1)
-                if on_done is not None:
-                    on_done(t, rows)
+                finish(futures[f], f.result())
     if not bar.disable:
         print(f"study: {done} runs in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return done

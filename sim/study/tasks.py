@@ -21,7 +21,7 @@ import numpy as np
 
 from deltaservo.sim.params import RobotParams
 
-__all__ = ["Task", "run_task", "design_robot", "METRICS", "task_key"]
+__all__ = ["Task", "run_task", "run_tasks_batch", "batch_group", "design_robot", "METRICS", "task_key"]
 
 #: the per-joint metric columns of a row, in order (sim.metrics.JointMetrics, plus the step's)
 METRICS = (
@@ -131,6 +131,73 @@ def _reason(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text[0] if text else ''}".strip()[:300]
 
 
+def _failed_rows(base: dict[str, Any], wall: float, exc: BaseException | str) -> list[dict[str, Any]]:
+    nan = dict.fromkeys(METRICS, math.nan)
+    why = exc if isinstance(exc, str) else _reason(exc)
+    return [{**base, "joint": j, **nan, "wall_s": wall, "status": "failed", "reason": why} for j in (1, 2, 3)]
+
+
+def _ok_rows(base: dict[str, Any], wall: float, summary: dict[str, Any]) -> list[dict[str, Any]]:
+    rows = []
+    for j, joint in enumerate(summary["joints"], start=1):
+        m = {k: float(joint.get(k, math.nan)) for k in METRICS}
+        m["tool_rms_error_mm"] = float(summary["tool_rms_error_mm"])
+        m["tool_max_error_mm"] = float(summary["tool_max_error_mm"])
+        rows.append({**base, "joint": j, **m, "wall_s": wall, "status": "ok", "reason": ""})
+    return rows
+
+
+def _base(task: Task) -> dict[str, Any]:
+    base: dict[str, Any] = {"variant": task.variant_index, **dict(task.values)}
+    base.update(controller=task.controller, velocity=task.velocity)
+    return base
+
+
+def batch_group(task: Task) -> tuple | None:
+    """What tasks must share to run in one batch (:mod:`deltaservo.sim.batch`), or None when
+    the task cannot (not the float backend, not ``backdiff``, or its variant is refused)."""
+    if task.backend != "float" or task.velocity != "backdiff":
+        return None
+    try:
+        p = _variant(task)
+    except ValueError:
+        return None
+    e = p.encoder
+    if e.phase_error_deg or e.duty_error or e.once_per_rev_error_counts:
+        return None
+    return (task.experiment, task.duration_s, task.controller, repr(task.nominal), p.timing)
+
+
+def run_tasks_batch(tasks: list[Task]) -> list[list[dict[str, Any]]]:
+    """The rows of each task (as :func:`run_task`), the variants stepped together by the batch
+    float backend; the tasks must share one :func:`batch_group`. The wall time of each row is
+    the batch's divided by its size."""
+    from deltaservo.sim import report
+    from deltaservo.sim.batch import run_batch
+    from deltaservo.sim.skeleton import make_run
+
+    t0 = time.perf_counter()
+    params = [_variant(t) for t in tasks]
+    designs = [design_robot(t.nominal, p) for t, p in zip(tasks, params)]
+    exp = _experiment(tasks[0])
+    with np.errstate(all="ignore"):
+        result = run_batch(exp, tasks[0].controller, params, designs)
+    wall = (time.perf_counter() - t0) / len(tasks)
+    from deltaservo.sim.experiments import reference_track
+    from deltaservo.sim.results import FloatMeta
+
+    out = []
+    for i, (t, p) in enumerate(zip(tasks, params)):
+        if result.errors[i]:
+            out.append(_failed_rows(_base(t), wall, result.errors[i]))
+            continue
+        ref = reference_track(exp, p)
+        meta = FloatMeta(p.timing.plant_rate_hz, p.timing.control_rate_hz, 0)
+        run = make_run(exp, p, ref, t.controller, "float", result.counts[i], result.u_v[i], meta)
+        out.append(_ok_rows(_base(t), wall, report.summarize(run, p)))
+    return out
+
+
 def run_task(task: Task) -> list[dict[str, Any]]:
     """The task's rows, one per joint: ``variant``, the varied values, ``controller``,
     ``velocity``, every metric (:data:`METRICS`, NaN where it does not apply), ``wall_s``,
@@ -139,8 +206,7 @@ def run_task(task: Task) -> list[dict[str, Any]]:
     from deltaservo.sim import report
 
     t0 = time.perf_counter()
-    base: dict[str, Any] = {"variant": task.variant_index, **dict(task.values)}
-    base.update(controller=task.controller, velocity=task.velocity)
+    base = _base(task)
     try:
         params = _variant(task)
         design = design_robot(task.nominal, params)
@@ -151,17 +217,5 @@ def run_task(task: Task) -> list[dict[str, Any]]:
                 raise FloatingPointError("the plant blew up (non-finite joint angles)")
             summary = report.summarize(run, params)
     except Exception as exc:  # noqa: BLE001 (a failed variant is a row, not a crashed study)
-        wall = time.perf_counter() - t0
-        nan = dict.fromkeys(METRICS, math.nan)
-        return [
-            {**base, "joint": j, **nan, "wall_s": wall, "status": "failed", "reason": _reason(exc)}
-            for j in (1, 2, 3)
-        ]
-    wall = time.perf_counter() - t0
-    rows = []
-    for j, joint in enumerate(summary["joints"], start=1):
-        m = {k: float(joint.get(k, math.nan)) for k in METRICS}
-        m["tool_rms_error_mm"] = float(summary["tool_rms_error_mm"])
-        m["tool_max_error_mm"] = float(summary["tool_max_error_mm"])
-        rows.append({**base, "joint": j, **m, "wall_s": wall, "status": "ok", "reason": ""})
-    return rows
+        return _failed_rows(base, time.perf_counter() - t0, exc)
+    return _ok_rows(base, time.perf_counter() - t0, summary)
