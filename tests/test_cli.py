@@ -89,6 +89,8 @@ BAD_VALUES = {
     "cosim NAME": (["cosim", "nosuch"], ["'nosuch'"]),
     "cosim --sim": (["cosim", "step", "--sim", "modelsim"], ["--sim", "'modelsim'"]),
     "cosim --config": (["cosim", "step", "--config", "missing.toml"], ["missing.toml"]),
+    "study SPEC.toml": (["study", "missing.toml", "--out", "o"], ["missing.toml"]),
+    "study --workers": (["study", "missing.toml", "--out", "o", "--workers", "x"], ["--workers", "'x'"]),
 }
 
 
