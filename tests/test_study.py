@@ -188,3 +188,20 @@ def test_a_batched_study_gives_the_rows_of_single_runs(tmp_path):
     run_study(spec, tmp_path / "batch", batch=4, progress=False, plots=False)
     assert _without_wall(_rows(tmp_path / "batch")) == _without_wall(_rows(tmp_path / "one"))
     assert len(engine.units(tasks_of(load_spec(spec)), 4)) == 2
+
+
+def test_a_model_backend_study_runs_the_fixed_point_laws_of_the_nominal_design(tmp_path):
+    # the bit-true loop of a variant with its axes' laws quantised from the nominal design;
+    # against the float study of the same variant the tracking figures agree within 2 %
+    # (SQ1.15 command, one plant step of latency in the model backend)
+    text = (
+        '[study]\nexperiment = "trajectory"\ncontrollers = ["adrc"]\nduration_s = 0.1\n'
+        'backend = "model"\n[vary]\n"masses.payload_kg" = [0.5]\n'
+    )
+    model = run_study(_spec(tmp_path, text), tmp_path / "m", progress=False, plots=False)
+    flt = run_study(
+        _spec(tmp_path, text.replace('"model"', '"float"')), tmp_path / "f", progress=False, plots=False
+    )
+    for m, f in zip(model, flt):
+        assert m["status"] == "ok", m["reason"]
+        assert m["max_error_mrad"] == pytest.approx(f["max_error_mrad"], rel=0.02)
