@@ -27,6 +27,7 @@ import dataclasses
 import hashlib
 import itertools
 import json
+import os
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -278,7 +279,7 @@ def _flatten(vary: dict[str, Any]):
             yield k, v
 
 
-def load_spec(path: str | Path) -> StudySpec:
+def load_spec(path: str | os.PathLike[str]) -> StudySpec:
     """Read and check a spec file (:class:`SpecError` naming the file for an unreadable one)."""
     path = Path(path)
     try:
