@@ -123,24 +123,26 @@ class BatchPlant:
             self.state = [np.where(self.failed, b, s) for b, s in zip(before, self.state)]
 
     def _run(self, state, drive_nm, n_steps):
-        # DeltaPlant's _make_split_stepper, on arrays (same expressions, same order)
+        # DeltaPlant's _make_split_stepper on (3, B) arrays (one row per joint): the same
+        # expressions in the same order per element. Joint 1 has ψ = 0, where the scalar code
+        # drops the factors cos ψ = 1 and sin ψ = 0: x·1.0, x + 0.0 and x - 0.0 are exact, so
+        # keeping them changes no value.
         La, Lb2, r0, inv_Ib, m, g, g_arm = self.La, self.Lb2, self.r0, self.inv_Ib, self.m, self.g, self.g_arm
         kd, coul, inv_ws, h = self.kd, self.coul, self.inv_ws, self.h
-        c2, s2 = math.cos(PSI_RAD[1]), math.sin(PSI_RAD[1])
-        c3, s3 = math.cos(PSI_RAD[2]), math.sin(PSI_RAD[2])
+        cpsi = np.array([[1.0], [math.cos(PSI_RAD[1])], [math.cos(PSI_RAD[2])]])
+        spsi = np.array([[0.0], [math.sin(PSI_RAD[1])], [math.sin(PSI_RAD[2])]])
         hh, h6 = 0.5 * h, h / 6.0
-        cos, sin, sqrt, tanh = np.cos, np.sin, np.sqrt, np.tanh
-        t1, t2, t3, w1, w2, w3 = state
-        F1, F2, F3 = drive_nm
+        cos, sin, sqrt, tanh, stack = np.cos, np.sin, np.sqrt, np.tanh, np.stack
+        T, W, F = stack(state[:3]), stack(state[3:]), stack(drive_nm)
+        nLa = -La
         for _ in range(n_steps):
-            m1, m2, m3 = t1 + hh * w1, t2 + hh * w2, t3 + hh * w3
-            ca, sa = cos(m1), sin(m1)
-            cb, sb = cos(m2), sin(m2)
-            cc, sc = cos(m3), sin(m3)
-            ra, rb, rc = r0 + La * ca, r0 + La * cb, r0 + La * cc
-            e1x, e1z = ra, -La * sa
-            e2x, e2y, e2z = rb * c2, rb * s2, -La * sb
-            e3x, e3y, e3z = rc * c3, rc * s3, -La * sc
+            M = T + hh * W
+            C, S = cos(M), sin(M)
+            R = r0 + La * C
+            EX, EY, EZ = R * cpsi, R * spsi, nLa * S
+            e1x, e2x, e3x = EX
+            e1z, e2z, e3z = EZ
+            e2y, e3y = EY[1], EY[2]
             ux, uy, uz = e2x - e1x, e2y, e2z - e1z
             vx, vy, vz = e3x - e1x, e3y, e3z - e1z
             nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
@@ -155,32 +157,24 @@ class BatchPlant:
             if out.any():
                 self._fail(out, "WorkspaceError: the joint angles left the workspace")
                 disc = np.where(out, 0.0, disc)
-            tt = np.where(nz > 0.0, -sqrt(disc), sqrt(disc))
+            sq = sqrt(disc)
+            tt = np.where(nz > 0.0, -sq, sq)
             px, py, pz = e1x + qx + tt * nx, qy + tt * ny, e1z + qz + tt * nz
-            a1x, a1y, a1z = px - e1x, py, pz - e1z
-            a2x, a2y, a2z = px - e2x, py - e2y, pz - e2z
-            a3x, a3y, a3z = px - e3x, py - e3y, pz - e3z
-            h2 = a2x * c2 + a2y * s2
-            h3 = a3x * c3 + a3y * s3
-            d1 = -La * (sa * a1x + ca * a1z)
-            d2 = -La * (sb * h2 + cb * a2z)
-            d3 = -La * (sc * h3 + cc * a3z)
-            ka1 = La * (sa * a1z - ca * a1x)
-            ka2 = La * (sb * a2z - cb * h2)
-            ka3 = La * (sc * a3z - cc * h3)
-            b1x, b1z = -La * sa, -La * ca
-            b2x, b2y, b2z = -La * sb * c2, -La * sb * s2, -La * cb
-            b3x, b3y, b3z = -La * sc * c3, -La * sc * s3, -La * cc
+            AX, AY, AZ = px - EX, py - EY, pz - EZ
+            a1x, a2x, a3x = AX
+            a1y, a2y, a3y = AY
+            a1z, a2z, a3z = AZ
+            H = AX * cpsi + AY * spsi
+            D = nLa * (S * H + C * AZ)
+            KA = La * (S * AZ - C * H)
+            BX, BY, BZ = nLa * S * cpsi, nLa * S * spsi, nLa * C
             x1, y1, z1 = a2y * a3z - a2z * a3y, a2z * a3x - a2x * a3z, a2x * a3y - a2y * a3x
             x2, y2, z2 = a3y * a1z - a3z * a1y, a3z * a1x - a3x * a1z, a3x * a1y - a3y * a1x
             x3, y3, z3 = a1y * a2z - a1z * a2y, a1z * a2x - a1x * a2z, a1x * a2y - a1y * a2x
-            inv_det = 1.0 / (a1x * x1 + a1y * y1 + a1z * z1)
-            f1, f2, f3 = d1 * inv_det, d2 * inv_det, d3 * inv_det
-            j11, j12, j13 = x1 * f1, x2 * f2, x3 * f3
-            j21, j22, j23 = y1 * f1, y2 * f2, y3 * f3
-            j31, j32, j33 = z1 * f1, z2 * f2, z3 * f3
-            e1, e2, e3 = d1 * inv_Ib, d2 * inv_Ib, d3 * inv_Ib
-            k11, k22, k33 = Lb2 + m * d1 * e1, Lb2 + m * d2 * e2, Lb2 + m * d3 * e3
+            FV = D * (1.0 / (a1x * x1 + a1y * y1 + a1z * z1))
+            JX, JY, JZ = stack((x1, x2, x3)) * FV, stack((y1, y2, y3)) * FV, stack((z1, z2, z3)) * FV
+            E = D * inv_Ib
+            k11, k22, k33 = Lb2 + m * D * E
             k12 = a1x * a2x + a1y * a2y + a1z * a2z
             k13 = a1x * a3x + a1y * a3y + a1z * a3z
             k23 = a2x * a3x + a2y * a3y + a2z * a3z
@@ -195,42 +189,38 @@ class BatchPlant:
                 A23 * inv_k,
                 A33 * inv_k,
             )
-            G1, G2, G3 = F1 + g_arm * ca, F2 + g_arm * cb, F3 + g_arm * cc
-            gz1, gz2, gz3 = g * a1z, g * a2z, g * a3z
+            G = F + g_arm * C
+            GZ = g * AZ
 
-            def accel(w1, w2, w3):
-                q1 = G1 - kd * w1 - coul * tanh(w1 * inv_ws)
-                q2 = G2 - kd * w2 - coul * tanh(w2 * inv_ws)
-                q3 = G3 - kd * w3 - coul * tanh(w3 * inv_ws)
-                vpx = j11 * w1 + j12 * w2 + j13 * w3
-                vpy = j21 * w1 + j22 * w2 + j23 * w3
-                vpz = j31 * w1 + j32 * w2 + j33 * w3
-                dx, dz = vpx - b1x * w1, vpz - b1z * w1
-                r1 = e1 * q1 + ka1 * w1 * w1 - (dx * dx + vpy * vpy + dz * dz) + gz1
-                dx, dy, dz = vpx - b2x * w2, vpy - b2y * w2, vpz - b2z * w2
-                r2 = e2 * q2 + ka2 * w2 * w2 - (dx * dx + dy * dy + dz * dz) + gz2
-                dx, dy, dz = vpx - b3x * w3, vpy - b3y * w3, vpz - b3z * w3
-                r3 = e3 * q3 + ka3 * w3 * w3 - (dx * dx + dy * dy + dz * dz) + gz3
-                return (
-                    q1 * inv_Ib - e1 * (A11 * r1 + A12 * r2 + A13 * r3),
-                    q2 * inv_Ib - e2 * (A12 * r1 + A22 * r2 + A23 * r3),
-                    q3 * inv_Ib - e3 * (A13 * r1 + A23 * r2 + A33 * r3),
+            def accel(wv):
+                Q = G - kd * wv - coul * tanh(wv * inv_ws)
+                P = JX * wv
+                vpx = P[0] + P[1] + P[2]
+                P = JY * wv
+                vpy = P[0] + P[1] + P[2]
+                P = JZ * wv
+                vpz = P[0] + P[1] + P[2]
+                DX, DY, DZ = vpx - BX * wv, vpy - BY * wv, vpz - BZ * wv
+                r1, r2, r3 = E * Q + KA * wv * wv - (DX * DX + DY * DY + DZ * DZ) + GZ
+                AR = stack(
+                    (
+                        A11 * r1 + A12 * r2 + A13 * r3,
+                        A12 * r1 + A22 * r2 + A23 * r3,
+                        A13 * r1 + A23 * r2 + A33 * r3,
+                    )
                 )
+                return Q * inv_Ib - E * AR
 
-            a1, a2, a3 = accel(w1, w2, w3)
-            p1, p2, p3 = w1 + hh * a1, w2 + hh * a2, w3 + hh * a3
-            b1, b2, b3 = accel(p1, p2, p3)
-            q1, q2, q3 = w1 + hh * b1, w2 + hh * b2, w3 + hh * b3
-            c1, c2_, c3_ = accel(q1, q2, q3)
-            r1, r2, r3 = w1 + h * c1, w2 + h * c2_, w3 + h * c3_
-            d1_, d2_, d3_ = accel(r1, r2, r3)
-            t1 = t1 + h6 * (w1 + 2.0 * (p1 + q1) + r1)
-            t2 = t2 + h6 * (w2 + 2.0 * (p2 + q2) + r2)
-            t3 = t3 + h6 * (w3 + 2.0 * (p3 + q3) + r3)
-            w1 = w1 + h6 * (a1 + 2.0 * (b1 + c1) + d1_)
-            w2 = w2 + h6 * (a2 + 2.0 * (b2 + c2_) + d2_)
-            w3 = w3 + h6 * (a3 + 2.0 * (b3 + c3_) + d3_)
-        return [t1, t2, t3, w1, w2, w3]
+            A1 = accel(W)
+            P1 = W + hh * A1
+            B1 = accel(P1)
+            Q1 = W + hh * B1
+            C1 = accel(Q1)
+            R1 = W + h * C1
+            D1 = accel(R1)
+            T = T + h6 * (W + 2.0 * (P1 + Q1) + R1)
+            W = W + h6 * (A1 + 2.0 * (B1 + C1) + D1)
+        return [T[0], T[1], T[2], W[0], W[1], W[2]]
 
 
 # --- the float laws on (B, 3) arrays: each the scalar step's expressions in the same order ------
@@ -421,19 +411,34 @@ def run_batch(
     params = list(params)
     check_batch(params)
     designs = list(designs) if designs is not None else params
-    refs = [reference_track(exp, p) for p in params]
+    # the reference depends on the geometry and the timing only, a design on its robot: each
+    # distinct one is built once (a study's variants usually share both)
+    ref_of: dict = {}
+    law_of: dict = {}
+    refs, laws = [], []
+    for p, d in zip(params, designs):
+        key = (p.geometry, p.timing)
+        if key not in ref_of:
+            ref_of[key] = reference_track(exp, p)
+        r = ref_of[key]
+        if (d, r.theta0_rad) not in law_of:
+            law_of[(d, r.theta0_rad)] = controllers.build(
+                controller, exp, d, r.theta0_rad, estimator=estimator
+            )
+        refs.append(r)
+        laws.append(law_of[(d, r.theta0_rad)])
     theta0 = np.array([r.theta0_rad for r in refs])
     plant = BatchPlant(params, theta0)
-    laws = [
-        controllers.build(controller, exp, d, r.theta0_rad, estimator=estimator)
-        for d, r in zip(designs, refs)
-    ]
     n = refs[0].t_s.size
     try:
         vector = _vector_control(laws, refs, plant.cpr) if vectorise else None
     except _NotVector:
         vector = None
-    controls = [float_control(row, r, p.counts_per_rad) for row, r, p in zip(laws, refs, params)]
+    controls = (
+        []
+        if vector is not None
+        else [float_control(row, r, p.counts_per_rad) for row, r, p in zip(laws, refs, params)]
+    )
     n_sub = params[0].timing.plant_steps_per_control
     b = len(params)
     counts = np.empty((b, n, 3), dtype=np.int64)
