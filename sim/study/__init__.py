@@ -41,7 +41,7 @@ def check_spec(spec: StudySpec) -> None:
 
     for v in spec.velocity:
         try:
-            check_experiment(spec.experiment, list(spec.controllers), spec.nominal, spec.backend, v)
+            check_experiment(spec.experiment, list(spec.controllers), spec.nominal, spec.backend, estimator=v)
         except ValueError as exc:
             msg = str(exc).replace("--velocity", "study.velocity")
             raise SpecError(f"on the nominal robot: {msg}") from None

@@ -111,19 +111,19 @@ def _run_model(exp, task: Task, params: RobotParams, design: RobotParams):
     from deltaservo.sim.experiments import reference_track
     from deltaservo.sim.model_loop import HdlModelPort, _fixed_point_law, run_model_with
 
-    with controllers.velocity_estimator(task.velocity):
-        ref = reference_track(exp, params)
-        designs = controllers.build(task.controller, exp, design, ref.theta0_rad)
-        # the variant's loop asks each axis for its law: it gets the nominal design's, quantised
-        modules = [(lambda d, cpr, fmts, _j=j: _fixed_point_law(designs[_j], cpr, fmts)) for j in range(3)]
-        rate = params.timing.control_rate_hz
-        return run_model_with(
-            exp,
-            task.controller,
-            params,
-            fpga_factory=lambda rm, pins: HdlModelPort(rm, pins, rate),
-            modules=modules,
-        )
+    ref = reference_track(exp, params)
+    designs = controllers.build(task.controller, exp, design, ref.theta0_rad, estimator=task.velocity)
+    # the variant's loop asks each axis for its law: it gets the nominal design's, quantised
+    modules = [(lambda d, cpr, fmts, _j=j: _fixed_point_law(designs[_j], cpr, fmts)) for j in range(3)]
+    rate = params.timing.control_rate_hz
+    return run_model_with(
+        exp,
+        task.controller,
+        params,
+        fpga_factory=lambda rm, pins: HdlModelPort(rm, pins, rate),
+        modules=modules,
+        estimator=task.velocity,
+    )
 
 
 def _reason(exc: BaseException) -> str:
