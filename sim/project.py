@@ -151,7 +151,7 @@ class Design:
     ``c1_1_s`` MDDS (and TDC) manifold slope c1 in 1/s, in (0, control rate) (the discrete
     manifold needs c1·h < 1; default the paper's 20); ``b_bar_margin`` |b̄|/b of MDDS and TDC in
     [1, 100] (absent: the controllers' own default, ``sim.controllers``); ``pid_bandwidth_rad_s``
-    the tuned PID's closed-loop pole ω in (0, 10000] rad/s (absent: that of
+    the tuned PID's closed-loop pole ω in (0, 10000] rad/s, ADRC's and CTC's too (absent: that of
     ``dsp.pid.tuned_params``, :func:`default_pid_bandwidth`); ``a_1_s`` and ``b_rad_s2_v`` an
     identified first-order joint model b/(s(s+a)) (``identify --write`` writes them): one number
     for every joint or a list of one per joint, a in [0, 10000] 1/s, b in (0, 1e6] rad/(s²·V);

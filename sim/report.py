@@ -156,7 +156,13 @@ _SHOWN = {
     "MddsParams": ("c1_1_s", "b_bar"),
     "TdcParams": ("kp_1_s2", "kd_1_s", "g_bar_rad_s2_v"),
     "PidParams": ("kp_v_rad", "ki_v_rad_s", "kd_v_s_rad", "kff_vel_v_s_rad", "kff_acc_v_s2_rad"),
+    "AdrcParams": ("wc_rad_s", "wo_rad_s", "b0_rad_s2_v"),
+    "CtcParams": ("kp_1_s2", "kd_1_s"),
 }
+
+
+#: controllers not designed on the first-order model (a, b): what the console says instead
+_NO_MODEL = {"pid-paper": "the paper's gains", "ctc": "the robot's dynamics along the reference"}
 
 
 def design_record(
@@ -175,9 +181,15 @@ def design_record(
     a, b = design_of(params).model(params, theta0)
     kw = {"estimator": estimator} if estimator else {}
 
+    def value(v):  # a schedule along the reference (CTC's feed-forward) as its range, not every sample
+        v = v.tolist() if isinstance(v, np.ndarray) else v
+        if isinstance(v, (list, tuple)) and len(v) > 16:
+            return {"samples": len(v), "min": float(min(v)), "max": float(max(v))}
+        return v
+
     def constants(p) -> dict:  # a law's parameters, JSON-ready (any law, dataclass or not)
         fields = dataclasses.asdict(p) if dataclasses.is_dataclass(p) else dict(getattr(p, "__dict__", {}))
-        return {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in fields.items()}
+        return {k: value(v) for k, v in fields.items()}
 
     out = {}
     for name in controllers:
@@ -204,17 +216,14 @@ def format_design(params: RobotParams, design: dict[str, list[dict]]) -> str:
     changed = changed_values(params)
     if changed:
         lines.append(
-            "  differs from the defaults: " + ", ".join(f"{k} = {v!r} ({d!r})" for k, v, d in changed)
+            "  differs from the defaults: "
+            + ", ".join(f"{k} = {v!r} ({'absent' if d is None else d!r})" for k, v, d in changed)
         )
     for name, joints in design.items():
         for j, d in enumerate(joints, start=1):
             shown = _SHOWN.get(d["law"], ())
             consts = "  ".join(f"{k} = {d[k]:.6g}" for k in shown)
-            model = (  # the paper's PID has fixed gains: its design model is unused
-                "the paper's gains"
-                if name == "pid-paper"
-                else f"a = {d['a_1_s']:.4g} 1/s, b = {d['b_rad_s2_v']:.4g} rad/(s^2 V)"
-            )
+            model = _NO_MODEL.get(name) or f"a = {d['a_1_s']:.4g} 1/s, b = {d['b_rad_s2_v']:.4g} rad/(s^2 V)"
             lines.append(f"  {name:<13} joint {j}: {model}" + (f"  {consts}" if consts else ""))
     return "\n".join(lines)
 

@@ -86,7 +86,7 @@ COMMENTS: dict[str, tuple[str, dict[str, str]]] = {
         {
             "c1_1_s": "MDDS/TDC manifold slope c1, 1/s, in (0, control_rate_hz)",
             "b_bar_margin": "|b_bar|/b of MDDS/TDC, [1, 100]; absent: the controllers' (per estimator)",
-            "pid_bandwidth_rad_s": "tuned PID pole omega, rad/s, in (0, 10000]; absent: the default (shown)",
+            "pid_bandwidth_rad_s": "tuned PID pole (ADRC, CTC too), rad/s, (0, 10000]; absent: default",
             "a_1_s": "identified joint model b/(s(s+a)), 1/s: one number or [j1, j2, j3]; "
             "absent: the linearised model (deltaservo identify --write writes it)",
             "b_rad_s2_v": "rad/(s^2 V), with a_1_s",
