@@ -55,6 +55,7 @@ __all__ = [
     "pin_events",
     "hermite_theta",
     "EncoderTooFastError",
+    "LastEdge",
 ]
 
 _TWO_PI = 2.0 * math.pi
@@ -301,3 +302,44 @@ class AxisEncoder:
         self.last_edge_cycle = prev
         self.edges += len(edges)
         return edges
+
+
+class LastEdge:
+    """One axis's encoder over a float run: the count and the last counted edge's time and
+    direction, what the FPGA latches on a strobe (POSITION, EDGE_AGE_CYCLES, ENC_STATUS.direction),
+    from the same Hermite crossings as the bit-true schedule but at their exact times (no FPGA
+    clock, no decoder latency: the float backend is the continuous-time reference; both are
+    below 7 clocks, 0.14 µs at 50 MHz, against a 1 ms sample).
+
+    ``model`` an :class:`EncoderModel`; ``theta0_rad`` the start angle (the count there is
+    ``model.count(theta0_rad)``); ``step_s`` the plant step [s]. :meth:`step` is called once per
+    plant step in order; :attr:`count` is then the count at the step's end, :meth:`age_s` the
+    time from the last edge to the end of plant step ``n_steps`` [s] (``math.inf`` before the
+    first edge: at rest since ever, as the saturated register), :attr:`up` 1 when that edge
+    counted up (0 before the first edge).
+    """
+
+    __slots__ = ("model", "count", "up", "step_s", "_steps", "_edge_at")
+
+    def __init__(self, model: EncoderModel, theta0_rad: float, step_s: float) -> None:
+        self.model = model
+        self.step_s = step_s
+        self.count = model.count(theta0_rad)
+        self.up = 0
+        self._steps = 0
+        self._edge_at = -math.inf  # the last edge, in plant steps since the start
+
+    def step(self, theta0: float, omega0: float, theta1: float, omega1: float) -> None:
+        """The plant step from (θ0, ω0) to (θ1, ω1) [rad, rad/s] (consecutive boundaries)."""
+        xs = self.model.crossings(theta0, omega0, theta1, omega1, self.step_s)
+        if xs:
+            s, c = xs[-1]
+            before = xs[-2][1] if len(xs) > 1 else self.count
+            self.up = 1 if c > before else 0
+            self.count = c
+            self._edge_at = self._steps + s
+        self._steps += 1
+
+    def age_s(self) -> float:
+        """Seconds from the last edge to the end of the last step (>= 0; inf before any edge)."""
+        return (self._steps - self._edge_at) * self.step_s

@@ -27,16 +27,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from deltaservo.common.numbers import require_int
-from deltaservo.sim.encoder import EncoderModel
+from deltaservo.sim.encoder import EncoderModel, LastEdge
 from deltaservo.sim.experiments import Experiment, ReferenceTrack, reference_track
 from deltaservo.sim.params import RobotParams
 from deltaservo.sim.plant import DeltaPlant
 from deltaservo.sim.results import BitTrueMeta, FloatMeta, Run
 
-__all__ = ["Schedule", "make_run", "FloatBackend", "FloatLog", "Control"]
+__all__ = ["Schedule", "make_run", "FloatBackend", "FloatLog", "Control", "EdgeControl"]
 
 #: ``control(k, counts) -> volts``: the commands (one per joint [V]) of sample k from its counts
 Control = Callable[[int, tuple[int, ...]], Sequence[float]]
+#: ``control(k, counts, edge_age_s, edge_up) -> volts``: the same from what the FPGA latches per
+#: axis on the strobe: the count, the age of the last counted edge [s] and its direction (1 up)
+EdgeControl = Callable[[int, list[int], list[float], list[int]], Sequence[float]]
 
 
 def make_run(
@@ -115,6 +118,8 @@ class FloatBackend:
 
     ``plant_steps_per_sample`` >= 1; ``delay_plant_steps`` in 0 .. plant_steps_per_sample;
     ``read_counts()`` the encoder counts at t_k (default ``plant.encoder_counts``, the ideal encoder).
+    :meth:`run` reads only the counts (the plant advanced a sample at a time, as fast as it
+    goes); :meth:`run_edges` also the edge timing the ``mt`` estimators need.
     """
 
     def __init__(
@@ -148,6 +153,39 @@ class FloatBackend:
             if delay:
                 plant.advance(u_prev, delay)
             plant.advance(u, rest)
+            u_prev = u
+            if progress is not None and k % 100 == 99:
+                progress(100)
+        return FloatLog(counts_log, u_log, time_log)
+
+    def run_edges(
+        self, n_samples: int, control: EdgeControl, encoders: Sequence[EncoderModel], progress=None
+    ) -> FloatLog:
+        """As :meth:`run`, but ``control`` also gets each axis's last edge (age [s], direction)
+        at t_k from ``encoders`` (one :class:`~deltaservo.sim.encoder.EncoderModel` per axis,
+        :class:`~deltaservo.sim.encoder.LastEdge`): the plant is stepped one plant step at a
+        time so that every step's crossings are placed on its Hermite curve."""
+        plant, delay = self.plant, self.delay_plant_steps
+        n_sub = self.plant_steps_per_sample
+        step_s = plant.params.plant_step_s
+        theta, omega = plant.theta_rad.tolist(), plant.omega_rad_s.tolist()
+        edges = [LastEdge(m, th, step_s) for m, th in zip(encoders, theta)]
+        u_log = np.empty((n_samples, 3))
+        counts_log = np.empty((n_samples, 3), dtype=np.int64)
+        time_log = np.empty(n_samples)
+        u_prev: Sequence[float] = [0.0, 0.0, 0.0]
+        for k in range(n_samples):
+            counts = [e.count for e in edges]
+            time_log[k] = plant.time_s
+            u = control(k, counts, [e.age_s() for e in edges], [e.up for e in edges])
+            u_log[k] = u
+            counts_log[k] = counts
+            for i in range(n_sub):
+                plant.advance(u_prev if i < delay else u, 1)
+                th1, om1 = plant.theta_rad.tolist(), plant.omega_rad_s.tolist()
+                for j, e in enumerate(edges):
+                    e.step(theta[j], omega[j], th1[j], om1[j])
+                theta, omega = th1, om1
             u_prev = u
             if progress is not None and k % 100 == 99:
                 progress(100)
