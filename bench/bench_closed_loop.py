@@ -8,12 +8,16 @@ file output; report the median wall time and simulated seconds per wall second. 
 - ``model``: :func:`deltaservo.sim.model_loop.run_model` (fixed-point laws, firmware model, bit-true FPGA
   model with every encoder edge, plant). Goal (issue 4): >= 1x. Also prints the DSP figures of the run.
 
-    .venv/bin/python bench/bench_closed_loop.py [--backend float,model] [--repeat 5]
+``--velocity`` picks the laws' estimator (backdiff, mt, mtdiff) on runners that take it.
+
+    .venv/bin/python bench/bench_closed_loop.py [--backend float,model] [--repeat 5] [--velocity mt]
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
+import inspect
 import os
 import platform
 import statistics
@@ -43,6 +47,7 @@ def main() -> None:
     ap.add_argument("--backend", default="float,model")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--controllers", default="mdds,pid-tuned")
+    ap.add_argument("--velocity", default=None)
     args = ap.parse_args()
     params = RobotParams()
     exp = EXPERIMENTS["trajectory"]
@@ -53,6 +58,10 @@ def main() -> None:
     )
     for backend in args.backend.split(","):
         run = RUNNERS[backend]
+        if args.velocity is not None:
+            if "estimator" not in inspect.signature(run).parameters:
+                raise SystemExit(f"--velocity: the {backend} runner takes no estimator")
+            run = functools.partial(run, estimator=args.velocity)
         for ctrl in args.controllers.split(","):
             r = run(exp, ctrl, params)  # warm-up
             walls = []
@@ -62,7 +71,8 @@ def main() -> None:
                 walls.append(time.perf_counter() - t0)
             med = statistics.median(walls)
             print(
-                f"{backend:<5} {ctrl:<10} median {med * 1e3:7.1f} ms wall (min {min(walls) * 1e3:.1f}, "
+                f"{backend:<5} {args.velocity or 'default':<8} {ctrl:<10} median {med * 1e3:7.1f} ms wall "
+                f"(min {min(walls) * 1e3:.1f}, "
                 f"max {max(walls) * 1e3:.1f}) -> {exp.duration_s / med:5.2f}x real time{_dsp_figures(r)}"
             )
 

@@ -305,41 +305,51 @@ class AxisEncoder:
 
 
 class LastEdge:
-    """One axis's encoder over a float run: the count and the last counted edge's time and
+    """One axis's encoder over a float run: the count and the last counted edge's age and
     direction, what the FPGA latches on a strobe (POSITION, EDGE_AGE_CYCLES, ENC_STATUS.direction),
     from the same Hermite crossings as the bit-true schedule but at their exact times (no FPGA
     clock, no decoder latency: the float backend is the continuous-time reference; both are
     below 7 clocks, 0.14 µs at 50 MHz, against a 1 ms sample).
 
-    ``model`` an :class:`EncoderModel`; ``theta0_rad`` the start angle (the count there is
-    ``model.count(theta0_rad)``); ``step_s`` the plant step [s]. :meth:`step` is called once per
-    plant step in order; :attr:`count` is then the count at the step's end, :meth:`age_s` the
-    time from the last edge to the end of plant step ``n_steps`` [s] (``math.inf`` before the
-    first edge: at rest since ever, as the saturated register), :attr:`up` 1 when that edge
-    counted up (0 before the first edge).
+    ``model`` an :class:`EncoderModel`; ``theta0_rad`` the start angle; ``step_s`` the plant
+    step [s]. :meth:`step` is called once per plant step, in order; :meth:`read` gives the
+    readings at the end of the last step. Only the last edge matters, so the steps are kept
+    until a read and searched from the last one back (one crossing search per read while the
+    axis moves, not one per plant step).
     """
 
-    __slots__ = ("model", "count", "up", "step_s", "_steps", "_edge_at")
+    __slots__ = ("model", "step_s", "_count", "_up", "_steps", "_edge_at", "_pending")
 
     def __init__(self, model: EncoderModel, theta0_rad: float, step_s: float) -> None:
         self.model = model
         self.step_s = step_s
-        self.count = model.count(theta0_rad)
-        self.up = 0
+        self._count = model.count(theta0_rad)
+        self._up = 0
         self._steps = 0
         self._edge_at = -math.inf  # the last edge, in plant steps since the start
+        self._pending: list[tuple[float, float, float, float]] = []
 
     def step(self, theta0: float, omega0: float, theta1: float, omega1: float) -> None:
         """The plant step from (θ0, ω0) to (θ1, ω1) [rad, rad/s] (consecutive boundaries)."""
-        xs = self.model.crossings(theta0, omega0, theta1, omega1, self.step_s)
-        if xs:
-            s, c = xs[-1]
-            before = xs[-2][1] if len(xs) > 1 else self.count
-            self.up = 1 if c > before else 0
-            self.count = c
-            self._edge_at = self._steps + s
-        self._steps += 1
+        self._pending.append((theta0, omega0, theta1, omega1))
 
-    def age_s(self) -> float:
-        """Seconds from the last edge to the end of the last step (>= 0; inf before any edge)."""
-        return (self._steps - self._edge_at) * self.step_s
+    def read(self) -> tuple[int, float, int]:
+        """``(count, age_s, up)`` at the end of the last step: the count, the seconds since the
+        last edge (>= 0; ``math.inf`` before the first edge: at rest since ever, like the
+        saturated register) and 1 if that edge counted up (0 down, and before any edge)."""
+        pending = self._pending
+        if pending:
+            model, first = self.model, self._steps
+            for i in range(len(pending) - 1, -1, -1):
+                th0, om0, th1, om1 = pending[i]
+                xs = model.crossings(th0, om0, th1, om1, self.step_s)
+                if xs:
+                    s, c = xs[-1]
+                    before = xs[-2][1] if len(xs) > 1 else model.count(th0)
+                    self._up = 1 if c > before else 0
+                    self._edge_at = first + i + s
+                    break
+            self._steps = first + len(pending)
+            self._count = model.count(pending[-1][2])
+            pending.clear()
+        return self._count, (self._steps - self._edge_at) * self.step_s, self._up

@@ -83,16 +83,16 @@ def run_float(
     controller: str,
     params: RobotParams,
     progress=None,
-    estimator: str = controllers.DEFAULT_ESTIMATOR,
+    estimator: str | None = None,
     delay_plant_steps: int = 0,
 ) -> Run:
     """Run ``exp`` with ``controller`` (a name of :data:`controllers.CONTROLLERS`) on the float backend.
 
     ``estimator``: the laws' velocity estimator (a name of :data:`deltaservo.dsp.measure.ESTIMATORS`;
-    ``mt`` and ``mtdiff`` step the plant a plant step at a time for the edge timing, see the
-    module docstring). ``delay_plant_steps``: 0 .. plant steps per sample, the latency from
-    sample to plant. ``progress``, if given, is called with the number of samples done every
-    100 samples.
+    None: :func:`controllers.build`'s default, :data:`controllers.DEFAULT_ESTIMATOR`). ``mt`` and
+    ``mtdiff`` step the plant a plant step at a time for the edge timing (module docstring).
+    ``delay_plant_steps``: 0 .. plant steps per sample, the latency from sample to plant.
+    ``progress``, if given, is called with the number of samples done every 100 samples.
     """
     s = Schedule.build(exp, params)
     backend = FloatBackend(

@@ -142,11 +142,6 @@ def _check_velocity(velocity: str | None, backend: str) -> None:
         return
     if velocity not in ESTIMATORS:
         raise ValueError(f"--velocity must be one of {', '.join(ESTIMATORS)}, not {velocity!r}")
-    if velocity in ("mt", "mtdiff") and backend == "float":
-        raise ValueError(
-            f"--velocity {velocity} needs the model backend: the float backend does not yet "
-            "supply the encoder's edge times (issue 12 item 1)"
-        )
     if velocity in ("mt", "mtdiff") and backend in ("sil", "pil"):
         raise ValueError(
             f"--velocity {velocity} cannot run on the {backend} backend: the C generator "

@@ -175,9 +175,10 @@ class FloatBackend:
         time_log = np.empty(n_samples)
         u_prev: Sequence[float] = [0.0, 0.0, 0.0]
         for k in range(n_samples):
-            counts = [e.count for e in edges]
+            (n1, a1, u1), (n2, a2, u2), (n3, a3, u3) = (e.read() for e in edges)
+            counts = [n1, n2, n3]
             time_log[k] = plant.time_s
-            u = control(k, counts, [e.age_s() for e in edges], [e.up for e in edges])
+            u = control(k, counts, [a1, a2, a3], [u1, u2, u3])
             u_log[k] = u
             counts_log[k] = counts
             for i in range(n_sub):

@@ -450,7 +450,7 @@ def test_experiment_velocity_mt_runs_the_model_backend_on_mt_and_records_it(tmp_
     assert rows[0][-1] == "velocity" and {r[-1] for r in rows[1:]} == {"mt"}
 
 
-def test_experiment_without_velocity_records_nothing_new_and_float_refuses_mt_in_one_line(tmp_path):
+def test_experiment_without_velocity_records_nothing_new_and_float_runs_mt(tmp_path):
     import csv
 
     from deltaservo.sim.params import RobotParams
@@ -462,9 +462,21 @@ def test_experiment_without_velocity_records_nothing_new_and_float_refuses_mt_in
     assert "velocity" not in summaries[0]
     header = next(csv.reader((tmp_path / "step" / "pid-paper_float.csv").read_text().splitlines()))
     assert header[-1] == "counts_3"
-    with pytest.raises(ValueError, match=r"^--velocity mt needs the model backend: "):
-        run_experiment("step", ["pid-paper"], RobotParams(), out_dir=tmp_path / "x", velocity="mt")
-    assert not (tmp_path / "x").exists()
+    from deltaservo.sim.experiments import EXPERIMENTS
+    from deltaservo.sim.loop import run_float
+
+    runs, summaries = run_experiment(
+        "step",
+        ["pid-paper"],
+        RobotParams(),
+        out_dir=tmp_path / "x",
+        plots=False,
+        progress=False,
+        velocity="mt",
+    )
+    assert summaries[0]["velocity"] == "mt"
+    backdiff = run_float(EXPERIMENTS["step"], "pid-paper", RobotParams(), estimator="backdiff")
+    assert not np.array_equal(runs[0].u_v, backdiff.u_v)  # the float run did use mt
 
 
 # --- closed loop on exact edge times (one joint) ------------------------------------------------
