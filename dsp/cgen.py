@@ -16,13 +16,15 @@ value), and each node is emitted as
 Python semantics kept exactly: ``>>`` floors (a negative operand is shifted portably by
 ``ds_asr64``: ``~(~x >> n)``, no implementation-defined shift of a negative value), ``<<`` is a
 multiplication (no undefined left shift of a negative value), ``&`` with a non-negative mask takes
-the low bits of the two's complement word. Every store into a state field, a measurement or the
+the low bits of the two's complement word, ``//`` is C's ``/`` where the ranges prove both
+operands non-negative (the only case in which truncation and floor agree; else refused). Every store into a state field, a measurement or the
 command is checked to fit the declared format (else :class:`CGenError`), so the narrowing casts
 in the C never change a value.
 
 Grammar accepted (what the generators emit): tuple unpacking of a struct argument, ``=`` and
 ``+=``/``-=`` of names, ``if``/``elif``/``else``, ``x if c else y``, comparisons (one operator),
-``and``/``or``/``not``, ``+ - * >> << &``, unary ``-``, int literals, and one final ``return``.
+``and``/``or``/``not``, ``+ - * >> << &``, ``//`` (a numerator proven >= 0 and a divisor proven
+>= 1: C's ``/`` is then the floor), unary ``-``, int literals, and one final ``return``.
 Anything else raises :class:`CGenError` naming the construct.
 """
 
@@ -343,6 +345,13 @@ class _Translator:
             if op is ast.Mult:
                 p = [x * y for x in a for y in b]
                 return (min(p), max(p))
+            if op is ast.FloorDiv:
+                if a[0] < 0 or b[0] < 1 or not (_fits64(a) and _fits64(b)):
+                    raise CGenError(
+                        f"`{ast.unparse(e)}`: // needs a numerator >= 0 and a divisor >= 1 in 64 bits "
+                        f"(ranges {a[0]}..{a[1]} and {b[0]}..{b[1]})"
+                    )
+                return (a[0] // b[1], a[1] // b[0])
             k = self._const(e.right)
             if op in (ast.RShift, ast.LShift) and k is not None and 0 < k < 127:
                 return (a[0] >> k, a[1] >> k) if op is ast.RShift else (a[0] << k, a[1] << k)
@@ -506,6 +515,8 @@ class _Translator:
                 return f"ds_mul({a}, {b})", True
             fn = "ds_add" if op is ast.Add else "ds_sub"
             return f"{fn}({self._w(e.left)}, {self._w(e.right)})", True
+        if op is ast.FloorDiv:  # pass 1 proved both in 64 bits, numerator >= 0, divisor >= 1
+            return f"({self.expr(e.left)[0]} / {self.expr(e.right)[0]})", False
         k = self._const(e.right)
         assert k is not None
         a, wa = self.expr(e.left)

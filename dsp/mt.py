@@ -46,13 +46,15 @@ reversal) can give a speed outside it (``tests/test_mt.py`` proves it on the bit
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import ClassVar, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 from deltaservo.dsp import fixed as fx
 from deltaservo.dsp import formats as F
 from deltaservo.dsp.control import ControlParamError, check_positive
 from deltaservo.dsp.measure import Measurement, MeasurementFormats, QMeasurement
+from deltaservo.dsp.mtstep import compile_plain_step, step_source
 from deltaservo.dsp.target import CycleCounter, Target
 
 __all__ = ["EdgeTiming", "MT", "MTState", "QMT", "QMTState", "min_edge_cycles", "MT_FORMATS"]
@@ -253,12 +255,21 @@ class QMT:
     instrument: fx.Instrument | None = field(default=None, compare=False)
     counter: CycleCounter | None = field(default=None, compare=False)
     prefix: str = "mt"
+    _step: Callable[..., tuple[QMTState, QMeasurement]] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.timing, EdgeTiming):
             raise ControlParamError(f"timing must be an EdgeTiming, not {self.timing!r}")
         if not isinstance(self.velocity, bool):
             raise ControlParamError(f"velocity must be True or False, not {self.velocity!r}")
+        fn: Callable[..., Any]
+        if self.instrument is None and self.counter is None:  # the generated step (the C's source)
+            t = self.timing
+            src = step_source(t.sample_period_cycles, t.min_edge_cycles, t.direction_lsb, self.velocity)
+            fn = compile_plain_step(src, QMTState, QMeasurement)
+        else:
+            fn = self._step_instrumented
+        object.__setattr__(self, "_step", fn)
 
     def initial_state(self, counts0: int) -> QMTState:
         """At rest at ``counts0``; no edge seen yet (the age as if long stopped)."""
@@ -286,6 +297,10 @@ class QMT:
         )
 
     def step(self, state: QMTState, *words: int) -> tuple[QMTState, QMeasurement]:
+        return self._step(state, *words)
+
+    def _step_instrumented(self, state: QMTState, *words: int) -> tuple[QMTState, QMeasurement]:
+        """The step with probes and cycle charges (the same words as the generated step)."""
         counts, age, status = words
         C, inst = self.counter, self.instrument
         ts, dmin = self.timing.sample_period_cycles, self.timing.min_edge_cycles

@@ -22,14 +22,16 @@ what ``mt`` reads (POSITION, EDGE_AGE_CYCLES, ENC_STATUS); formats :data:`~.mt.M
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import ClassVar, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 from deltaservo.dsp import fixed as fx
 from deltaservo.dsp import formats as F
 from deltaservo.dsp.control import ControlParamError
 from deltaservo.dsp.measure import Measurement, MeasurementFormats, QMeasurement
 from deltaservo.dsp.mt import MT, MT_FORMATS, QMT, EdgeTiming, MTState, QMTState
+from deltaservo.dsp.mtstep import compile_plain_step, step_source
 from deltaservo.dsp.target import CycleCounter, Target
 
 __all__ = ["MTDiff", "MTDiffState", "QMTDiff", "QMTDiffState"]
@@ -78,11 +80,20 @@ class MTDiff:
 
 
 class QMTDiffState(NamedTuple):
-    """Bit-true state: mt's 5 words and the previous position (:data:`~formats.MT_POSITION`,
-    SQ32.16 counts, two words)."""
+    """Bit-true state: mt's 5 words (:class:`~.mt.QMTState`'s fields) and the previous position
+    (:data:`~formats.MT_POSITION`, SQ32.16 counts); flat, as the C struct."""
 
-    mt: QMTState
+    counts: int
+    age: int
+    up: int
+    rate: int
+    seen: int
     position: int
+
+    @property
+    def mt(self) -> QMTState:
+        """mt's part of the state."""
+        return QMTState(self.counts, self.age, self.up, self.rate, self.seen)
 
 
 @dataclass(frozen=True)
@@ -110,15 +121,30 @@ class QMTDiff:
     counter: CycleCounter | None = field(default=None, compare=False)
     prefix: str = "mtdiff"
     _mt: QMT = field(init=False, repr=False, compare=False)
+    _step: Callable[..., tuple[QMTDiffState, QMeasurement]] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.velocity, bool):
             raise ControlParamError(f"velocity must be True or False, not {self.velocity!r}")
         object.__setattr__(self, "_mt", QMT(self.timing, False, self.instrument, self.counter, self.prefix))
+        fn: Callable[..., Any]
+        if self.instrument is None and self.counter is None:  # the generated step (the C's source)
+            t = self.timing
+            src = step_source(
+                t.sample_period_cycles,
+                t.min_edge_cycles,
+                t.direction_lsb,
+                self.velocity,
+                t.velocity_limit_raw,
+            )
+            fn = compile_plain_step(src, QMTDiffState, QMeasurement)
+        else:
+            fn = self._step_instrumented
+        object.__setattr__(self, "_step", fn)
 
     def initial_state(self, counts0: int) -> QMTDiffState:
         st = self._mt.initial_state(counts0)
-        return QMTDiffState(st, (st.counts << F.MT_POSITION.frac_bits) + _HALF)
+        return QMTDiffState(*st, (st.counts << F.MT_POSITION.frac_bits) + _HALF)
 
     def step_ops(self) -> dict[str, int]:
         """Census of the worst path: mt's (without its velocity multiply), plus the previous
@@ -150,6 +176,10 @@ class QMTDiff:
         )
 
     def step(self, state: QMTDiffState, *words: int) -> tuple[QMTDiffState, QMeasurement]:
+        return self._step(state, *words)
+
+    def _step_instrumented(self, state: QMTDiffState, *words: int) -> tuple[QMTDiffState, QMeasurement]:
+        """The step with probes and cycle charges (the same words as the generated step)."""
         mt_state, m = self._mt.step(state.mt, *words)
         C = self.counter
         if C is not None:
@@ -171,4 +201,4 @@ class QMTDiff:
                     p.wraps += 1
                 if v != dw:
                     p.saturations += 1
-        return QMTDiffState(mt_state, m.position), QMeasurement(m.position, v)
+        return QMTDiffState(*mt_state, m.position), QMeasurement(m.position, v)

@@ -27,6 +27,8 @@ from deltaservo.dsp import fixed as fx
 from deltaservo.dsp import formats as F
 from deltaservo.dsp.cgen import Arg, CGenError, Field, Out
 from deltaservo.dsp.measure import QBackDiff
+from deltaservo.dsp.mt import QMT
+from deltaservo.dsp.mtdiff import QMTDiff
 from deltaservo.hdl.formats import COMMAND_BITS, POSITION_BITS
 from deltaservo.hdl.regmap import RegisterMap
 
@@ -42,9 +44,32 @@ _LAW_STATES: dict[type, tuple[str, str, tuple[Any, ...]]] = {
     qmdds.QMddsState: ("ds_mdds_state_t", "mdds", (F.COUNTS_ACC, F.PU_ACC, F.PU_ACC, None)),
     qpid.QPidState: ("ds_pid_state_t", "pid", (F.POS_ERROR, F.PU_ACC, F.PU_ACC, None)),
 }
-#: estimator class -> (C type name, state field, its format)
-_ESTIMATORS: dict[type, tuple[str, str, Any]] = {
-    QBackDiff: ("ds_backdiff_state_t", "prev", F.POSITION),
+#: estimator class -> (C type name, state fields ``(name, format or None for a flag, scale,
+#: offset)`` in the order of its state: the reset value is ``home·scale + offset``, checked
+#: against the estimator's ``initial_state``)
+_ESTIMATORS: dict[type, tuple[str, tuple[tuple[str, Any, int, int], ...]]] = {
+    QBackDiff: ("ds_backdiff_state_t", (("prev", F.POSITION, 1, 0),)),
+    QMT: (
+        "ds_mt_state_t",
+        (
+            ("counts", F.POSITION, 1, 0),
+            ("age", fx.UQ(32, 0), 0, (1 << 32) - 1),
+            ("up", None, 0, 0),
+            ("rate", F.MT_RATE, 0, 0),
+            ("seen", None, 0, 0),
+        ),
+    ),
+    QMTDiff: (
+        "ds_mtdiff_state_t",
+        (
+            ("counts", F.POSITION, 1, 0),
+            ("age", fx.UQ(32, 0), 0, (1 << 32) - 1),
+            ("up", None, 0, 0),
+            ("rate", F.MT_RATE, 0, 0),
+            ("seen", None, 0, 0),
+            ("position", F.MT_POSITION, 1 << F.MT_POSITION.frac_bits, 1 << (F.MT_POSITION.frac_bits - 1)),
+        ),
+    ),
 }
 
 
@@ -106,7 +131,8 @@ def _axis_functions(
             "generated to C "
             f"(supported: {', '.join(getattr(c, 'name', c.__name__) for c in _ESTIMATORS)})"
         )
-    etype, efield, efmt = espec
+    etype, efields = espec
+    est_fields = tuple(Field(f"ds_s->est.{name}", fmt) for name, fmt, _, _ in efields)
     types = [
         f"/* axis {i}: {est.name} estimator, {type(law).__name__} law */",
         f"typedef struct {{ {etype} est; {ltype} law; }} ds_axis{i}_t;",
@@ -117,11 +143,11 @@ def _axis_functions(
     if len(eparams) != 1 + len(est.registers):
         raise CGenError(f"estimator {est.name} step takes {eparams}, not state + {est.registers}")
     word_fmts = [F.POSITION if r == "POSITION" else fx.UQ(32, 0) for r in est.registers]
-    eargs = [Arg(eparams[0], (Field(f"ds_s->est.{efield}", efmt),))]
+    eargs = [Arg(eparams[0], est_fields)]
     eargs += [Arg(p, (Field(f"ds_w[{n}]", f),)) for n, (p, f) in enumerate(zip(eparams[1:], word_fmts))]
     mf = est.formats
     eouts = [
-        Out((Field(f"ds_s->est.{efield}", efmt),)),
+        Out(est_fields),
         Out((Field("ds_m->position", mf.position), Field("ds_m->velocity", mf.velocity))),
     ]
     ebody = cgen.translate(esrc, eargs, eouts)
@@ -170,10 +196,18 @@ def _axis_functions(
 
 def _init_lines(i: int, law: Any, est: Any) -> list[str]:
     _, _, _, lfields = _law_kind(law)
-    _, efield, _ = _ESTIMATORS[type(est)]
-    if est.initial_state(12345) != 12345 or est.initial_state(-7) != -7:
-        raise CGenError(f"estimator {est.name}: its reset state is not the homed count")
-    out = [f"    fw->axis{i}.est.{efield} = home_counts[{i}];"]
+    _, efields = _ESTIMATORS[type(est)]
+    for home in (12345, -7):
+        st = est.initial_state(home)
+        words = tuple(st) if isinstance(st, tuple) else (st,)
+        if words != tuple(home * scale + off for _, _, scale, off in efields):
+            raise CGenError(f"estimator {est.name}: its reset state is not the C's ds_init")
+    out = []
+    for name, fmt, scale, off in efields:
+        terms = [f"(int64_t)home_counts[{i}]" + (f" * {cgen.int_literal(scale)}" if scale != 1 else "")]
+        terms = (terms if scale else []) + ([cgen.int_literal(off)] if off or not scale else [])
+        value, ctype = " + ".join(terms), cgen.c_type(fmt)
+        out.append(f"    fw->axis{i}.est.{name} = {value if ctype == 'int64_t' else f'({ctype})({value})'};")
     for n, v in zip(lfields, law.initial_state()):
         out.append(f"    fw->axis{i}.law.{n} = {int(v)};")
     return out
@@ -232,10 +266,11 @@ def _header(axes: Sequence[Any], types: list[str], cfg: FirmwareConfig, n: int) 
             seen.add(ltype)
             body = " ".join(f"{cgen.c_type(f)} {name};" for name, f in zip(lfields, lfmts))
             state_types.append(f"typedef struct {{ {body} }} {ltype};")
-        etype, efield, efmt = _ESTIMATORS[type(a.estimator)]
+        etype, efields = _ESTIMATORS[type(a.estimator)]
         if etype not in seen:
             seen.add(etype)
-            state_types.append(f"typedef struct {{ {cgen.c_type(efmt)} {efield}; }} {etype};")
+            body = " ".join(f"{cgen.c_type(fmt)} {name};" for name, fmt, _, _ in efields)
+            state_types.append(f"typedef struct {{ {body} }} {etype};")
     axes_fields = " ".join(f"ds_axis{i}_t axis{i};" for i in range(n))
     return "\n".join(
         [
