@@ -16,15 +16,15 @@ value), and each node is emitted as
 Python semantics kept exactly: ``>>`` floors (a negative operand is shifted portably by
 ``ds_asr64``: ``~(~x >> n)``, no implementation-defined shift of a negative value), ``<<`` is a
 multiplication (no undefined left shift of a negative value), ``&`` with a non-negative mask takes
-the low bits of the two's complement word, ``//`` is C's ``/`` where the ranges prove both
-operands non-negative (the only case in which truncation and floor agree; else refused). Every store into a state field, a measurement or the
+the low bits of the two's complement word, ``//`` is ``ds_div64`` (unsigned division, no
+library call) where the ranges prove the numerator >= 0 and the divisor >= 1 (else refused). Every store into a state field, a measurement or the
 command is checked to fit the declared format (else :class:`CGenError`), so the narrowing casts
 in the C never change a value.
 
 Grammar accepted (what the generators emit): tuple unpacking of a struct argument, ``=`` and
 ``+=``/``-=`` of names, ``if``/``elif``/``else``, ``x if c else y``, comparisons (one operator),
 ``and``/``or``/``not``, ``+ - * >> << &``, ``//`` (a numerator proven >= 0 and a divisor proven
->= 1: C's ``/`` is then the floor), unary ``-``, int literals, and one final ``return``.
+>= 1: then the floor is the unsigned quotient), unary ``-``, int literals, and one final ``return``.
 Anything else raises :class:`CGenError` naming the construct.
 """
 
@@ -516,7 +516,7 @@ class _Translator:
             fn = "ds_add" if op is ast.Add else "ds_sub"
             return f"{fn}({self._w(e.left)}, {self._w(e.right)})", True
         if op is ast.FloorDiv:  # pass 1 proved both in 64 bits, numerator >= 0, divisor >= 1
-            return f"({self.expr(e.left)[0]} / {self.expr(e.right)[0]})", False
+            return f"ds_div64({self.expr(e.left)[0]}, {self.expr(e.right)[0]})", False
         k = self._const(e.right)
         assert k is not None
         a, wa = self.expr(e.left)

@@ -55,4 +55,25 @@ static inline ds_i128 ds_shl(ds_i128 a, unsigned n) {  /* a * 2^n, 0 < n < 128, 
 static inline int64_t ds_asr64(int64_t x, unsigned n) {  /* floor(x / 2^n): no shift of a negative value */
     return x >= 0 ? x >> n : ~(~x >> n);
 }
+/* floor(n / d) for n >= 0, d >= 1 (the generator proved both): the 32-bit divide when both fit
+ * (one UDIV on a Cortex-M4), else shift-subtract over the quotient's bits; no library call
+ * (a 64-bit '/' would call libgcc's __aeabi_ldivmod on a 32-bit core) */
+static inline int64_t ds_div64(int64_t n, int64_t d) {
+    uint64_t un = (uint64_t)n, ud = (uint64_t)d, q = 0u, bit = 1u;
+    if (un < ud) return 0;
+    if ((un >> 32) == 0u) return (int64_t)((uint32_t)un / (uint32_t)ud);
+    while (ud < un && (ud >> 62) == 0u) {
+        ud <<= 1;
+        bit <<= 1;
+    }
+    while (bit != 0u) {
+        if (un >= ud) {
+            un -= ud;
+            q |= bit;
+        }
+        ud >>= 1;
+        bit >>= 1;
+    }
+    return (int64_t)q;
+}
 """

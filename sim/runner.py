@@ -142,11 +142,6 @@ def _check_velocity(velocity: str | None, backend: str) -> None:
         return
     if velocity not in ESTIMATORS:
         raise ValueError(f"--velocity must be one of {', '.join(ESTIMATORS)}, not {velocity!r}")
-    if velocity in ("mt", "mtdiff") and backend in ("sil", "pil"):
-        raise ValueError(
-            f"--velocity {velocity} cannot run on the {backend} backend: the C generator "
-            "translates only the backdiff estimator (docs/firmware-c.md)"
-        )
 
 
 def _estimator(velocity: str | None):

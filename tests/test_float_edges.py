@@ -86,10 +86,12 @@ def test_float_last_edge_with_an_imperfect_encoder_counts_as_the_encoder_model()
 def _model(controller: str, estimator: str):
     """run_model with ``estimator`` (the keyword once the runners take it, else the context)."""
     exp = EXPERIMENTS["trajectory"]
+    try:
+        from deltaservo.sim.controllers import velocity_estimator
+    except ImportError:
+        return run_model(exp, controller, P, estimator=estimator)
     if "estimator" in inspect.signature(run_model).parameters:
-        return run_model(exp, controller, P, estimator=estimator)  # type: ignore[call-arg]
-    from deltaservo.sim.controllers import velocity_estimator
-
+        return run_model(exp, controller, P, estimator=estimator)
     with velocity_estimator(estimator):
         return run_model(exp, controller, P)
 

@@ -158,7 +158,7 @@ def test_the_translator_refuses_a_floor_division_it_cannot_prove_non_negative():
     body = cgen.translate(
         "def f(x):\n    z = x\n    y = z if z > 0 else 0\n    return (y // 3,)\n", args, outs
     )
-    assert any("/ INT64_C(3)" in line for line in body.lines)
+    assert any("ds_div64(y, INT64_C(3))" in line for line in body.lines)
 
 
 def test_a_generator_rounding_toward_zero_is_caught_by_the_reversals(firmwares, monkeypatch):
@@ -179,3 +179,41 @@ def test_a_generator_rounding_toward_zero_is_caught_by_the_reversals(firmwares, 
         test_c_mt_step_equals_the_python_bit_true_step_word_for_word(
             {"mtdiff": (files, axes)}, "mtdiff", "reversals"
         )
+
+
+def test_the_runtime_division_is_the_floor_quotient_over_the_64_bit_range(tmp_path):
+    import ctypes
+    import subprocess
+
+    src = tmp_path / "div.c"
+    src.write_text(
+        "#include <stdint.h>\n"
+        + cgen.RUNTIME
+        + "\nint64_t div(int64_t n, int64_t d) { return ds_div64(n, d); }\n"
+    )
+    lib = tmp_path / "libdiv.so"
+    subprocess.run(
+        [
+            "cc",
+            "-std=c99",
+            "-O2",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-pedantic",
+            "-Wconversion",
+            "-Wno-unused-function",
+        ]
+        + ["-fPIC", "-shared", "-o", str(lib), str(src)],
+        check=True,
+    )
+    div = ctypes.CDLL(str(lib)).div
+    div.argtypes, div.restype = [ctypes.c_int64, ctypes.c_int64], ctypes.c_int64
+    rng = random.Random(7)
+    top = 2**63 - 1
+    cases = [(0, 1), (top, 1), (top, top), (top, 2), (top - 1, top), (2**32, 2**32 - 1), (2**61, 3)]
+    for _ in range(20000):
+        n = rng.randint(0, top) >> rng.randint(0, 62)
+        cases.append((n, max(1, rng.randint(1, top) >> rng.randint(0, 62))))
+    for n, d in cases:
+        assert div(n, d) == n // d, (n, d)

@@ -59,6 +59,33 @@ def test_sil_command_words_identical_to_model_backend_sample_for_sample(
     assert (model.counts == sil.counts).all()
 
 
+def _with_estimator(run, estimator, *args):
+    """``run(*args)`` with the laws' ``estimator`` (the keyword once the runners take it, else the
+    context of sim/controllers.py)."""
+    import inspect
+
+    try:
+        from deltaservo.sim.controllers import velocity_estimator
+    except ImportError:
+        return run(*args, estimator=estimator)
+    if "estimator" in inspect.signature(run).parameters:
+        return run(*args, estimator=estimator)
+    with velocity_estimator(estimator):
+        return run(*args)
+
+
+@pytest.mark.parametrize("estimator", ["mt", "mtdiff"])
+def test_sil_with_the_mt_estimators_gives_the_model_backends_command_words(tmp_path, monkeypatch, estimator):
+    monkeypatch.setenv("DELTASERVO_SIL_CACHE", str(tmp_path))
+    args = (_short("trajectory"), "mdds", RobotParams())
+    model = _with_estimator(run_model, estimator, *args)
+    sil = _with_estimator(run_sil, estimator, *args)
+    assert model.meta.isr_commands == sil.meta.isr_commands
+    assert (model.counts == sil.counts).all()
+    backdiff = _with_estimator(run_model, "backdiff", *args)
+    assert backdiff.meta.isr_commands != model.meta.isr_commands  # the estimator did change
+
+
 def test_a_generator_rounding_toward_zero_is_caught_by_the_comparison(tmp_path, monkeypatch, model_runs):
     """C's own ``/`` (toward zero) instead of the model's floor shift: a classic port bug."""
     monkeypatch.setenv("DELTASERVO_SIL_CACHE", str(tmp_path))
@@ -79,9 +106,8 @@ def test_a_generator_rounding_toward_zero_is_caught_by_the_comparison(tmp_path, 
     [
         (["--controller", "tdc"], ["tdc", "no fixed-point implementation"]),
         (["--controller", "nosuch"], ["unknown controller", "nosuch"]),
-        (["--controller", "mdds", "--velocity", "mt"], ["--velocity mt", "sil"]),
     ],
-    ids=["inexpressible", "unknown", "estimator-not-translated"],
+    ids=["inexpressible", "unknown"],
 )
 def test_sil_refuses_what_the_generator_cannot_run_in_one_line_and_writes_nothing(
     tmp_path, capsys, args, words
