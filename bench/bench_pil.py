@@ -10,12 +10,17 @@ calls, the switch dispatch) is measured by :func:`deltaservo.sim.pil.measure_isr
 interrupts with register words from the run. Model figures: the laws' and estimators'
 ``step_cycles(CORTEX_M4_168MHZ)``; the model's interrupt cycles add isr_entry/exit and the bus.
 
-    .venv/bin/python bench/bench_pil.py [--controller mdds,pid-tuned]
+``--velocity mt|mtdiff``: the laws' estimator; the whole-ISR words then move every axis 9 counts
+per strobe with an edge in every sample at a varying age (the M/T division on every axis: the
+worst path, Experiment 2's top speed).
+
+    .venv/bin/python bench/bench_pil.py [--controller mdds,pid-tuned] [--velocity mtdiff]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import statistics
 import time
 
@@ -30,27 +35,30 @@ from deltaservo.sim.sil import firmware_files
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--controller", default="mdds,pid-tuned")
+    ap.add_argument("--velocity", default=None)
     args = ap.parse_args()
     exp, params = EXPERIMENTS["trajectory"], RobotParams()
     rows = []
     for ctrl in args.controller.split(","):
         got = []
         t = time.perf_counter()
-        run = run_pil(exp, ctrl, params, on_firmware=got.append)
+        with _estimator(args.velocity):
+            run = run_pil(exp, ctrl, params, on_firmware=got.append)
+            loop = build_loop(exp, ctrl, params)
         wall = time.perf_counter() - t
         pil = got[0]
         n = len(run.meta.isr_commands)
         instr, cyc, mix = pil.cycles()
         steps = [a + b for a, b in zip(pil.per_call["ds_estimate"], pil.per_call["ds_law"])]
         per_strobe = [sum(steps[3 * k : 3 * k + 3]) for k in range(n)]
-        loop = build_loop(exp, ctrl, params)
         model = sum(
             a.estimator.step_cycles(CORTEX_M4_168MHZ) + a.law.step_cycles(CORTEX_M4_168MHZ) for a in loop.axes
         )
         rm = loop.regmap
-        words = {rm.address("POSITION", i): (1000 * (i + 1)) & 0xFFFFFFFF for i in range(rm.n_axes)}
         refs = [tuple(r) for r in loop.source.samples[500]]
-        isr = measure_isr(firmware_files(loop), words, refs, list(loop.counts0), rm.address("SEQ"))
+        isr = measure_isr(
+            firmware_files(loop), _words(rm, 20), refs, list(loop.counts0), rm.address("SEQ"), 20
+        )
         rows.append(
             (
                 ctrl,
@@ -72,6 +80,31 @@ def main() -> None:
     print("|---|---:|---:|---:|---:|---:|---|")
     for c, w, med, mx, cy, mo, ii, ic, mix in rows:
         print(f"| {c} | {w:.0f} s | {med:.0f}, {mx} | {cy:.0f} | {mo} | {ii:.0f}, {ic:.0f} | {mix} |")
+
+
+def _estimator(velocity):
+    """The laws' estimator for the block (the context of sim/controllers.py; None: the default)."""
+    if velocity is None:
+        return contextlib.nullcontext()
+    from deltaservo.sim.controllers import velocity_estimator
+
+    return velocity_estimator(velocity)
+
+
+def _words(rm, strobes):
+    """Per strobe the register words: every axis 9 counts/strobe, an edge every strobe at an age
+    that varies (the mt estimators' M/T division), direction up; POSITION only matters to backdiff."""
+    ts = rm.clk_hz // 1000
+    lsb = rm.definition("ENC_STATUS").field("direction").lsb
+    out = []
+    for k in range(strobes):
+        w = {}
+        for i in range(rm.n_axes):
+            w[rm.address("POSITION", i)] = (1000 * (i + 1) + 9 * k) & 0xFFFFFFFF
+            w[rm.address("EDGE_AGE_CYCLES", i)] = (7919 * k + 1000 * i) % (ts // 9)
+            w[rm.address("ENC_STATUS", i)] = 1 << lsb
+        out.append(w)
+    return out
 
 
 if __name__ == "__main__":

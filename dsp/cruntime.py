@@ -55,13 +55,52 @@ static inline ds_i128 ds_shl(ds_i128 a, unsigned n) {  /* a * 2^n, 0 < n < 128, 
 static inline int64_t ds_asr64(int64_t x, unsigned n) {  /* floor(x / 2^n): no shift of a negative value */
     return x >= 0 ? x >> n : ~(~x >> n);
 }
-/* floor(n / d) for n >= 0, d >= 1 (the generator proved both): the 32-bit divide when both fit
- * (one UDIV on a Cortex-M4), else shift-subtract over the quotient's bits; no library call
- * (a 64-bit '/' would call libgcc's __aeabi_ldivmod on a 32-bit core) */
+/* leading zeros of x != 0 (portable: no builtin) */
+static inline uint32_t ds_nlz32(uint32_t x) {
+    uint32_t n = 0u;
+    if (x <= 0x0000FFFFu) { n += 16u; x <<= 16; }
+    if (x <= 0x00FFFFFFu) { n += 8u; x <<= 8; }
+    if (x <= 0x0FFFFFFFu) { n += 4u; x <<= 4; }
+    if (x <= 0x3FFFFFFFu) { n += 2u; x <<= 2; }
+    if (x <= 0x7FFFFFFFu) { n += 1u; }
+    return n;
+}
+/* floor(n / d) for n >= 0, d >= 1 (the generator proved both), with 32-bit divides only (a 64-bit
+ * '/' would call libgcc's __aeabi_ldivmod on a 32-bit core): one divide when both fit; a 32-bit d
+ * and a quotient below 2^32 (the M/T division's case) by two-digit long division on 16-bit
+ * digits (Hacker's Delight, divlu: two divides and at most two corrections each); else
+ * shift-subtract over the quotient's bits */
 static inline int64_t ds_div64(int64_t n, int64_t d) {
     uint64_t un = (uint64_t)n, ud = (uint64_t)d, q = 0u, bit = 1u;
     if (un < ud) return 0;
     if ((un >> 32) == 0u) return (int64_t)((uint32_t)un / (uint32_t)ud);
+    if ((ud >> 32) == 0u && (un >> 32) < ud) {
+        uint32_t v = (uint32_t)ud, u1 = (uint32_t)(un >> 32), u0 = (uint32_t)un;
+        uint32_t s = ds_nlz32(v), vn1, vn0, un32, un10, un1, un0, q1, q0, rhat, un21;
+        v <<= s;
+        vn1 = v >> 16;
+        vn0 = v & 0xFFFFu;
+        un32 = s ? (u1 << s) | (u0 >> (32u - s)) : u1;
+        un10 = u0 << s;
+        un1 = un10 >> 16;
+        un0 = un10 & 0xFFFFu;
+        q1 = un32 / vn1;
+        rhat = un32 - q1 * vn1;
+        while (q1 >= 0x10000u || q1 * vn0 > ((rhat << 16) | un1)) {
+            q1--;
+            rhat += vn1;
+            if (rhat >= 0x10000u) break;
+        }
+        un21 = (un32 << 16) + un1 - q1 * v;  /* modulo 2^32: the true remainder is below v */
+        q0 = un21 / vn1;
+        rhat = un21 - q0 * vn1;
+        while (q0 >= 0x10000u || q0 * vn0 > ((rhat << 16) | un0)) {
+            q0--;
+            rhat += vn1;
+            if (rhat >= 0x10000u) break;
+        }
+        return (int64_t)(((uint64_t)q1 << 16) | q0);
+    }
     while (ud < un && (ud >> 62) == 0u) {
         ud <<= 1;
         bit <<= 1;

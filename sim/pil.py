@@ -24,6 +24,7 @@ import struct
 import subprocess
 import tempfile
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -353,22 +354,26 @@ def run_pil(
 
 def measure_isr(
     files: dict[str, str],
-    words: dict[int, int],
+    words: dict[int, int] | Sequence[dict[int, int]],
     refs: list[tuple[int, int, int]],
     home_counts: list[int],
     seq_addr: int,
     strobes: int = 10,
 ) -> list[tuple[int, int, dict[str, int]]]:
     """Run ``ds_control_isr`` ``strobes`` times with the registers answering ``words`` (address
-    -> word; the SEQ register at ``seq_addr`` reads k + 1): per interrupt (instructions,
-    estimated cycles, instruction classes)."""
+    -> word, or one such table per strobe, e.g. moving POSITION and EDGE_AGE_CYCLES for the
+    ``mt`` estimators; the SEQ register at ``seq_addr`` reads k + 1): per interrupt
+    (instructions, estimated cycles, instruction classes)."""
     build = _cached_build(files)
     state = {"k": 0}
+    tables = [words] * strobes if isinstance(words, dict) else list(words)
+    if len(tables) < strobes:
+        raise ValueError(f"words: {len(tables)} tables for {strobes} strobes")
 
     def rd(addr: int) -> int:
         if addr == seq_addr:
             return state["k"] + 1
-        return words.get(addr, 0)
+        return tables[state["k"]].get(addr, 0)
 
     cpu = Cortex(build, mmio_read=rd, mmio_write=lambda a, v: None)
     cpu.emu.mem_write(SCRATCH, struct.pack(f"<{len(home_counts)}i", *home_counts))

@@ -192,28 +192,20 @@ def test_the_runtime_division_is_the_floor_quotient_over_the_64_bit_range(tmp_pa
         + "\nint64_t div(int64_t n, int64_t d) { return ds_div64(n, d); }\n"
     )
     lib = tmp_path / "libdiv.so"
+    strict = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wconversion"]
     subprocess.run(
-        [
-            "cc",
-            "-std=c99",
-            "-O2",
-            "-Wall",
-            "-Wextra",
-            "-Werror",
-            "-pedantic",
-            "-Wconversion",
-            "-Wno-unused-function",
-        ]
-        + ["-fPIC", "-shared", "-o", str(lib), str(src)],
-        check=True,
+        ["cc", *strict, "-Wno-unused-function", "-fPIC", "-shared", "-o", str(lib), str(src)], check=True
     )
     div = ctypes.CDLL(str(lib)).div
     div.argtypes, div.restype = [ctypes.c_int64, ctypes.c_int64], ctypes.c_int64
     rng = random.Random(7)
     top = 2**63 - 1
     cases = [(0, 1), (top, 1), (top, top), (top, 2), (top - 1, top), (2**32, 2**32 - 1), (2**61, 3)]
-    for _ in range(20000):
+    cases += [(2**63 - 2**32, 2**32 - 1), ((2**31 - 1) << 32, 2**32 - 1), (2**32, 1), (2**48 + 1, 65537)]
+    for _ in range(20000):  # every path: both 32-bit, a 32-bit divisor with a 32-bit quotient, the rest
         n = rng.randint(0, top) >> rng.randint(0, 62)
         cases.append((n, max(1, rng.randint(1, top) >> rng.randint(0, 62))))
+    for _ in range(20000):  # the M/T division: |ΔX|·2**30 over ΔT (1 .. 2**31 - 1)
+        cases.append((rng.randint(0, 2**31) << 30, max(1, rng.randint(1, 2**31 - 1) >> rng.randint(0, 30))))
     for n, d in cases:
         assert div(n, d) == n // d, (n, d)
