@@ -25,9 +25,9 @@ from deltaservo.sim import controllers
 from deltaservo.sim.experiments import Experiment, ReferenceTrack
 from deltaservo.sim.params import RobotParams
 from deltaservo.sim.results import FloatMeta, Run
-from deltaservo.sim.skeleton import Control, EdgeControl, FloatBackend, Schedule
+from deltaservo.sim.skeleton import Control, EdgeControl, FloatBackend, FloatLog, Schedule
 
-__all__ = ["run_float", "float_control", "float_edge_control"]
+__all__ = ["run_float", "run_laws", "float_control", "float_edge_control"]
 
 #: the plant readings of an estimator that needs the edge timing (:meth:`FloatBackend.run_edges`)
 _EDGE_INPUTS = ("counts", "edge_age_s", "edge_up")
@@ -78,6 +78,14 @@ def float_edge_control(laws: list[controllers.JointLaw], ref: ReferenceTrack) ->
     return control
 
 
+def run_laws(backend: FloatBackend, laws: list[controllers.JointLaw], s: Schedule, progress=None) -> FloatLog:
+    """Step ``backend`` over ``s``'s samples with ``laws``: :meth:`FloatBackend.run` when every
+    estimator reads only the angle, else :meth:`FloatBackend.run_edges` with ``s.encoders``."""
+    if all(tuple(law.estimator.inputs) == ("theta_rad",) for law in laws):
+        return backend.run(s.n_samples, float_control(laws, s.ref, s.params.counts_per_rad), progress)
+    return backend.run_edges(s.n_samples, float_edge_control(laws, s.ref), s.encoders, progress)
+
+
 def run_float(
     exp: Experiment,
     controller: str,
@@ -100,10 +108,7 @@ def run_float(
         s.plant, params.timing.plant_steps_per_control, delay_plant_steps, s.encoder_counts
     )
     laws = controllers.build(controller, exp, params, s.ref.theta0_rad, estimator=estimator)
-    if all(tuple(law.estimator.inputs) == ("theta_rad",) for law in laws):
-        log = backend.run(s.n_samples, float_control(laws, s.ref, params.counts_per_rad), progress)
-    else:
-        log = backend.run_edges(s.n_samples, float_edge_control(laws, s.ref), s.encoders, progress)
+    log = run_laws(backend, laws, s, progress)
     name = "float" if delay_plant_steps == 0 else f"float+{delay_plant_steps}step"
     return s.run(
         controller,

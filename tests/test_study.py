@@ -11,7 +11,7 @@ import pytest
 
 from deltaservo.sim.cli import main
 from deltaservo.sim.study import engine, run_study, tasks_of
-from deltaservo.sim.study.spec import SpecError, load_spec
+from deltaservo.sim.study.spec import load_spec
 
 TINY = """
 [study]
@@ -148,11 +148,14 @@ def test_bad_spec_is_one_line_exit_2_and_nothing_written(tmp_path, capsys, chang
     assert not out.exists()
 
 
-def test_mt_on_the_float_backend_is_refused_before_any_variant_runs(tmp_path, capsys):
-    spec = _spec(tmp_path, TINY.replace("duration_s", 'velocity = ["backdiff", "mt"]\nduration_s'))
-    with pytest.raises(SpecError, match=r"study\.velocity mt needs the model backend"):
-        run_study(spec, tmp_path / "out", progress=False)
-    assert not (tmp_path / "out").exists()
+def test_mt_on_the_float_backend_runs_as_an_estimator_axis(tmp_path, capsys):
+    text = TINY.replace("duration_s", 'velocity = ["backdiff", "mt"]\nduration_s').replace(
+        '"mdds", "adrc"', '"mdds"'
+    )
+    rows = run_study(_spec(tmp_path, text.split("[vary]")[0]), tmp_path / "out", progress=False, plots=False)
+    assert {r["velocity"] for r in rows} == {"backdiff", "mt"} and all(r["status"] == "ok" for r in rows)
+    tv = {v: sorted(r["tv_u_v"] for r in rows if r["velocity"] == v) for v in ("backdiff", "mt")}
+    assert tv["backdiff"] != tv["mt"]  # the float loop ran the estimator
 
 
 def test_an_unreachable_scheduler_is_one_line_and_nothing_written(tmp_path, capsys, monkeypatch):

@@ -94,14 +94,14 @@ def _variant(task: Task) -> RobotParams:
 
 def _run_float(exp, task: Task, params: RobotParams, design: RobotParams):
     from deltaservo.sim import controllers
-    from deltaservo.sim.loop import float_control
+    from deltaservo.sim.loop import run_laws
     from deltaservo.sim.results import FloatMeta
     from deltaservo.sim.skeleton import FloatBackend, Schedule
 
     s = Schedule.build(exp, params)
     laws = controllers.build(task.controller, exp, design, s.ref.theta0_rad, estimator=task.velocity)
     backend = FloatBackend(s.plant, params.timing.plant_steps_per_control, 0, s.encoder_counts)
-    log = backend.run(s.n_samples, float_control(laws, s.ref, params.counts_per_rad))
+    log = run_laws(backend, laws, s)  # mt/mtdiff read the edge timing (sim/loop.py)
     meta = FloatMeta(params.timing.plant_rate_hz, params.timing.control_rate_hz, 0)
     return s.run(task.controller, "float", log.counts, log.u_v, meta)
 
