@@ -8,7 +8,7 @@ file output; report the median wall time and simulated seconds per wall second. 
 - ``model``: :func:`deltaservo.sim.model_loop.run_model` (fixed-point laws, firmware model, bit-true FPGA
   model with every encoder edge, plant). Goal (issue 4): >= 1x. Also prints the DSP figures of the run.
 
-``--velocity`` picks the laws' estimator (backdiff, mt, mtdiff) on runners that take it.
+``--velocity`` picks the laws' estimator (backdiff, mt, mtdiff; default: the runners' default).
 
     .venv/bin/python bench/bench_closed_loop.py [--backend float,model] [--repeat 5] [--velocity mt]
 """
@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import inspect
 import os
 import platform
 import statistics
@@ -59,8 +58,6 @@ def main() -> None:
     for backend in args.backend.split(","):
         run = RUNNERS[backend]
         if args.velocity is not None:
-            if "estimator" not in inspect.signature(run).parameters:
-                raise SystemExit(f"--velocity: the {backend} runner takes no estimator")
             run = functools.partial(run, estimator=args.velocity)
         for ctrl in args.controllers.split(","):
             r = run(exp, ctrl, params)  # warm-up

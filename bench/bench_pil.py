@@ -20,7 +20,6 @@ worst path, Experiment 2's top speed).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import statistics
 import time
 
@@ -42,9 +41,9 @@ def main() -> None:
     for ctrl in args.controller.split(","):
         got = []
         t = time.perf_counter()
-        with _estimator(args.velocity):
-            run = run_pil(exp, ctrl, params, on_firmware=got.append)
-            loop = build_loop(exp, ctrl, params)
+        est = {"estimator": args.velocity} if args.velocity else {}
+        run = run_pil(exp, ctrl, params, on_firmware=got.append, **est)
+        loop = build_loop(exp, ctrl, params, **est)
         wall = time.perf_counter() - t
         pil = got[0]
         n = len(run.meta.isr_commands)
@@ -80,15 +79,6 @@ def main() -> None:
     print("|---|---:|---:|---:|---:|---:|---|")
     for c, w, med, mx, cy, mo, ii, ic, mix in rows:
         print(f"| {c} | {w:.0f} s | {med:.0f}, {mx} | {cy:.0f} | {mo} | {ii:.0f}, {ic:.0f} | {mix} |")
-
-
-def _estimator(velocity):
-    """The laws' estimator for the block (the context of sim/controllers.py; None: the default)."""
-    if velocity is None:
-        return contextlib.nullcontext()
-    from deltaservo.sim.controllers import velocity_estimator
-
-    return velocity_estimator(velocity)
 
 
 def _words(rm, strobes):

@@ -5,7 +5,6 @@ the float loop against the bit-true model backend on Experiment 2."""
 
 from __future__ import annotations
 
-import inspect
 import math
 
 import numpy as np
@@ -84,16 +83,7 @@ def test_float_last_edge_with_an_imperfect_encoder_counts_as_the_encoder_model()
 
 
 def _model(controller: str, estimator: str):
-    """run_model with ``estimator`` (the keyword once the runners take it, else the context)."""
-    exp = EXPERIMENTS["trajectory"]
-    try:
-        from deltaservo.sim.controllers import velocity_estimator
-    except ImportError:
-        return run_model(exp, controller, P, estimator=estimator)
-    if "estimator" in inspect.signature(run_model).parameters:
-        return run_model(exp, controller, P, estimator=estimator)
-    with velocity_estimator(estimator):
-        return run_model(exp, controller, P)
+    return run_model(EXPERIMENTS["trajectory"], controller, P, estimator=estimator)
 
 
 def _figures(run):

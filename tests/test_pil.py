@@ -39,29 +39,18 @@ def test_pil_command_words_identical_to_model_backend_on_an_emulated_cortex_m4(e
     assert min(calls["ds_law"]) > 50  # and executed real code
 
 
-def _with_estimator(run, estimator, *args, **kw):
-    """``run(*args)`` with the laws' ``estimator`` (a keyword once the runners take it, else the
-    context of sim/controllers.py)."""
-    try:
-        from deltaservo.sim.controllers import velocity_estimator
-    except ImportError:
-        return run(*args, estimator=estimator, **kw)
-    with velocity_estimator(estimator):
-        return run(*args, **kw)
-
-
 @needs_arm
 def test_pil_with_mtdiff_gives_the_model_backends_command_words():
     pytest.importorskip("unicorn")
     from deltaservo.sim.pil import run_pil
 
     args = (dataclasses.replace(EXPERIMENTS["trajectory"], duration_s=DURATION_S), "mdds", RobotParams())
-    model = _with_estimator(run_model, "mtdiff", *args)
+    model = run_model(*args, estimator="mtdiff")
     got = []
-    pil = _with_estimator(run_pil, "mtdiff", *args, on_firmware=got.append)
+    pil = run_pil(*args, on_firmware=got.append, estimator="mtdiff")
     assert model.meta.isr_commands == pil.meta.isr_commands
     assert min(got[0].per_call["ds_estimate"]) > 50  # the estimator ran emulated
-    assert _with_estimator(run_model, "backdiff", *args).meta.isr_commands != model.meta.isr_commands
+    assert run_model(*args, estimator="backdiff").meta.isr_commands != model.meta.isr_commands
 
 
 def test_pil_without_the_cross_compiler_is_one_line_naming_the_package(tmp_path, monkeypatch, capsys):

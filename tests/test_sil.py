@@ -59,30 +59,15 @@ def test_sil_command_words_identical_to_model_backend_sample_for_sample(
     assert (model.counts == sil.counts).all()
 
 
-def _with_estimator(run, estimator, *args):
-    """``run(*args)`` with the laws' ``estimator`` (the keyword once the runners take it, else the
-    context of sim/controllers.py)."""
-    import inspect
-
-    try:
-        from deltaservo.sim.controllers import velocity_estimator
-    except ImportError:
-        return run(*args, estimator=estimator)
-    if "estimator" in inspect.signature(run).parameters:
-        return run(*args, estimator=estimator)
-    with velocity_estimator(estimator):
-        return run(*args)
-
-
 @pytest.mark.parametrize("estimator", ["mt", "mtdiff"])
 def test_sil_with_the_mt_estimators_gives_the_model_backends_command_words(tmp_path, monkeypatch, estimator):
     monkeypatch.setenv("DELTASERVO_SIL_CACHE", str(tmp_path))
     args = (_short("trajectory"), "mdds", RobotParams())
-    model = _with_estimator(run_model, estimator, *args)
-    sil = _with_estimator(run_sil, estimator, *args)
+    model = run_model(*args, estimator=estimator)
+    sil = run_sil(*args, estimator=estimator)
     assert model.meta.isr_commands == sil.meta.isr_commands
     assert (model.counts == sil.counts).all()
-    backdiff = _with_estimator(run_model, "backdiff", *args)
+    backdiff = run_model(*args, estimator="backdiff")
     assert backdiff.meta.isr_commands != model.meta.isr_commands  # the estimator did change
 
 
