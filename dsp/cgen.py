@@ -17,9 +17,9 @@ Python semantics kept exactly: ``>>`` floors (a negative operand is shifted port
 ``ds_asr64``: ``~(~x >> n)``, no implementation-defined shift of a negative value), ``<<`` is a
 multiplication (no undefined left shift of a negative value), ``&`` with a non-negative mask takes
 the low bits of the two's complement word, ``//`` is ``ds_div64`` (unsigned division, no
-library call) where the ranges prove the numerator >= 0 and the divisor >= 1 (else refused). Every store into a state field, a measurement or the
-command is checked to fit the declared format (else :class:`CGenError`), so the narrowing casts
-in the C never change a value.
+library call) where the ranges prove the numerator >= 0 and the divisor >= 1 (else refused).
+Every store into a state field, a measurement or the command is checked to fit the declared
+format (else :class:`CGenError`), so the narrowing casts in the C never change a value.
 
 Grammar accepted (what the generators emit): tuple unpacking of a struct argument, ``=`` and
 ``+=``/``-=`` of names, ``if``/``elif``/``else``, ``x if c else y``, comparisons (one operator),
