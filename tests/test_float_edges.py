@@ -104,19 +104,19 @@ def test_float_pid_with_mtdiff_matches_the_bit_true_model_within_one_percent_on_
     np.testing.assert_allclose(tv_f, tv_m, rtol=0.01)
 
 
-def test_float_mdds_with_mtdiff_tracks_as_the_bit_true_model_and_is_as_smooth_within_its_spread(
+def test_float_mdds_with_mtdiff_matches_the_bit_true_model_within_a_few_percent_on_experiment_2(
     float_mdds_mtdiff,
 ):
-    """RMS error within 5 % per joint. TV(u) of MDDS with mtdiff sits on a lightly damped
-    ~120 Hz mode and moves by ~25 % under perturbations far below the formats' (the SQ1.15
-    command quantisation alone, 0.3 mV, takes joint 1 from 21.5 to 16.5 V in float), so it is
-    held to a factor: within 1.6x per joint, and both several times below backdiff's."""
+    """RMS error within 3 % and TV(u) within 10 % per joint (measured: 1 % and 7 %, the bit-true
+    formats and the FPGA clock being the difference), both far below backdiff's TV(u)."""
     rms_f, tv_f = _figures(float_mdds_mtdiff)
     rms_m, tv_m = _figures(_model("mdds", "mtdiff"))
-    np.testing.assert_allclose(rms_f, rms_m, rtol=0.05)
-    assert np.all(tv_f < 1.6 * tv_m) and np.all(tv_m < 1.6 * tv_f), (tv_f, tv_m)
-    _, tv_backdiff = _figures(run_float(EXPERIMENTS["trajectory"], "mdds", P, delay_plant_steps=1))
-    assert np.all(3 * tv_f < tv_backdiff) and np.all(3 * tv_m < tv_backdiff), (tv_f, tv_m, tv_backdiff)
+    np.testing.assert_allclose(rms_f, rms_m, rtol=0.03)
+    np.testing.assert_allclose(tv_f, tv_m, rtol=0.10)
+    _, tv_backdiff = _figures(
+        run_float(EXPERIMENTS["trajectory"], "mdds", P, delay_plant_steps=1, estimator="backdiff")
+    )
+    assert np.all(3 * tv_f < tv_backdiff), (tv_f, tv_backdiff)
 
 
 def test_float_mt_runs_with_imperfect_encoders_and_keeps_the_ideal_tracking():
