@@ -66,8 +66,10 @@ REST_BAND_COUNTS: dict[str, tuple[float, float]] = {
     "mt": (0.0, 0.0),
     "mtdiff": (3.0, 0.75),
 }
-#: the measurement stage's default estimator
-DEFAULT_ESTIMATOR = "backdiff"
+#: the measurement stage's default estimator: mtdiff, the smoothest effort at MDDS's tracking
+#: error (docs/experiments.md, "Smooth effort: MDDS with mtdiff": Experiment 2 TV(u) 3.4-4.5 V
+#: against backdiff's 105-112 V at 0.017-0.018 mrad)
+DEFAULT_ESTIMATOR = "mtdiff"
 
 P = TypeVar("P")  # a law's parameters
 S = TypeVar("S")  # a law's state

@@ -30,9 +30,12 @@ def _run(exp, controller, **kw):
 
 
 @functools.cache
-def _pair(name, controller):
+def _pair(name, controller, estimator=None):
+    """The model run and the delayed float run of ``name``/``controller`` (the default estimator
+    unless ``estimator`` names one)."""
     exp = EXPERIMENTS[name]
-    return name, controller, _run(exp, controller), run_float_delayed(exp, controller, P, 1)
+    kw = {} if estimator is None else {"estimator": estimator}
+    return name, controller, _run(exp, controller, **kw), run_float_delayed(exp, controller, P, 1, **kw)
 
 
 ALL_PAIRS = [("step", "pid-tuned"), ("trajectory", "pid-tuned"), ("step", "mdds"), ("trajectory", "mdds")]
@@ -90,8 +93,10 @@ def test_mdds_trajectory_error_statistics_are_within_one_count_of_the_float_run(
 
 def test_mdds_step_stays_within_one_plant_step_of_motion_of_the_float_run():
     """On the saturated step the dither shifts the switching instants by up to a plant step: the
-    bound is the float run's own largest motion in one plant step (speed · 100 µs)."""
-    _, _, r, f = _pair("step", "mdds")
+    bound is the float run's own largest motion in one plant step (speed · 100 µs). With backdiff,
+    the paper's law: mtdiff's design has a rest band (±3 counts, sim/controllers.py
+    REST_BAND_COUNTS) inside which each run may come to rest at a different count."""
+    _, _, r, f = _pair("step", "mdds", "backdiff")
     per_sample = np.abs(np.diff(f.counts, axis=0)).max()
     one_plant_step = per_sample / P.timing.plant_steps_per_control
     assert np.abs(r.counts - f.counts).max() <= math.ceil(1.5 * one_plant_step)
