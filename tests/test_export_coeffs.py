@@ -31,18 +31,21 @@ def test_c_export_writes_the_coefficient_and_register_headers_which_compile_toge
 def test_json_export_matches_the_design_quantised_in_python(tmp_path):
     from deltaservo.dsp import qmdds
     from deltaservo.dsp.fixed import SQ
+    from deltaservo.dsp.measure import fixed_estimator
     from deltaservo.sim import controllers
     from deltaservo.sim.experiments import EXPERIMENTS
+    from deltaservo.sim.model_loop import default_edge_timing
     from deltaservo.sim.params import RobotParams
 
     assert main(["export-coeffs", "--controller", "mdds", "--format", "json", "-o", str(tmp_path)]) == 0
     data = json.loads((tmp_path / "deltaservo_coeffs.json").read_text())
     assert json.loads((tmp_path / "regmap.json").read_text())["format"] == "deltaservo-regmap-1"
     p = RobotParams()
-    laws = controllers.build("mdds", EXPERIMENTS["step"], p)
+    laws = controllers.build("mdds", EXPERIMENTS["step"], p)  # the default estimator's design
+    formats = fixed_estimator(controllers.DEFAULT_ESTIMATOR, timing=default_edge_timing(p)).formats
     assert [s["controller"] for s in data["sets"]] == ["mdds"] * 3
     for s, law in zip(data["sets"], laws):
-        q = qmdds.coefficients(law.params, p.counts_per_rad, SQ(1, 15), 10.0)
+        q = qmdds.coefficients(law.params, p.counts_per_rad, SQ(1, 15), 10.0, formats)
         assert [c["raw"] for c in s["coefficients"]] == [c.raw for c in q.coefficients]
         assert s["flags"] == {"anti_windup": 1}
 

@@ -235,8 +235,13 @@ def test_cosim_of_the_pwm_only_100mhz_build_is_bit_exact_with_its_model_backend(
 
     p = project_from_data(tomllib.loads(PWM_BUILD))
     window_s = 0.001  # one sample: its command reaches the pins and the plant within it
-    r = run_cosim("trajectory", "mdds", simulator="icarus", duration_s=window_s, project=p, out_dir=tmp_path)
-    m = run_model(dataclasses.replace(EXPERIMENTS["trajectory"], duration_s=window_s), "mdds", p)
+    # backdiff: its first command (-17/-5/28 LSB) moves the PWM's mean voltage within the window;
+    # mtdiff's smoother one (-10/-4/12 LSB) rounds to 0 V there
+    est = "backdiff"
+    kw = dict(duration_s=window_s, project=p, out_dir=tmp_path, estimator=est)
+    r = run_cosim("trajectory", "mdds", simulator="icarus", **kw)
+    exp = dataclasses.replace(EXPERIMENTS["trajectory"], duration_s=window_s)
+    m = run_model(exp, "mdds", p, estimator=est)
     assert r.meta.clk_hz == 100_000_000
     assert np.count_nonzero(m.meta.plant_voltage_v) >= 6  # the PWM drove the plant
     assert np.array_equal(m.counts, r.counts) and np.array_equal(m.u_v, r.u_v)
