@@ -7,10 +7,13 @@ interrupt is still running the new one starts when it returns)::
     read SEQ, STATUS                          (faults, safe state)
     read R_i for each register R the axes' estimators declare, i = 0..n-1
                                               (snapshot of strobe k; backdiff: POSITION only)
-    read ENC_ERRORS_i              every ``encoder_check_period`` strobes (k % period == 0)
+    read ENC_ERRORS_i              every ``encoder_check_period`` strobes, axis i on the strobes
+                                   with k % period == i·period // n (housekeeping spread over
+                                   the period: at most one read per axis and interrupt)
     take the reference sample k               (firmware_model.reference)
-    per axis: estimator step, law step        (their step_cycles(target) each)
-    write COMMAND_i                i = 0..n-1
+    per axis: estimator step, law step        (their step_cycles(target) each),
+              write COMMAND_i                 (the shadow: the write overlaps the next axis's
+                                               steps instead of waiting for the bus)
     write TRIGGER = irq_ack | commit          (the applied commit also feeds the watchdog:
                                                hdl/safety.py counts periods without one)
     isr_exit
@@ -153,7 +156,7 @@ class ServoFirmware:
     the interrupt reads the ENC_ERRORS counters (housekeeping; the counters saturate, nothing is
     lost between reads). ``strict``: raise on a missed deadline. ``isr_extra_dsp_cycles``
     (fault injection): strobe -> extra DSP cycles (>= 0) the interrupt of that strobe spends after
-    its controller steps, before the command writes (a DSP that misses its deadline).
+    its controller steps, before the last axis's COMMAND write (a DSP that misses its deadline).
     """
 
     def __init__(
@@ -289,18 +292,22 @@ class ServoFirmware:
         words: list[list[int]] = [[0] * len(c.estimator.registers) for c in self.controllers]
         for name, i, slot in self._reads:
             words[i][slot] = _data((yield bus.read(name, axis=i)))
-        counts, errors = [], []
+        counts = []
         for i, slot in enumerate(self._position_slot):
             c = self.home_counts[i] + _signed(words[i][slot], POSITION_BITS)
             words[i][slot] = c
             counts.append(c)
-        if k % self.encoder_check_period == 0:
-            for i in range(n):
-                errors.append(_data((yield bus.read("ENC_ERRORS", axis=i))))
-            self.enc_errors = tuple(errors)
+        period = self.encoder_check_period
+        phase = k % period
+        errors = list(self.enc_errors)
+        for i in range(n):
+            if phase == i * period // n:
+                errors[i] = _data((yield bus.read("ENC_ERRORS", axis=i)))
+        self.enc_errors = tuple(errors)
         strobe_time_s = k / tb.control_rate_hz
         refs = self.reference.take(k, bus, strobe_time_s)
         commands = []
+        extra = self.isr_extra_dsp_cycles.get(k)
         for i, ctl in enumerate(self.controllers):
             ctl.estimator_state, meas = ctl.estimator.step(ctl.estimator_state, *words[i])
             ctl.state, cmd = ctl.law.step(ctl.state, meas, refs[i])
@@ -308,10 +315,8 @@ class ServoFirmware:
             if not COMMAND_MIN <= cmd <= COMMAND_MAX:
                 raise FirmwareError(f"axis {i} controller returned command {cmd}, outside the SQ1.15 word")
             commands.append(cmd)
-        extra = self.isr_extra_dsp_cycles.get(k)
-        if extra:
-            bus.compute_cycles(extra)
-        for i, cmd in enumerate(commands):
+            if extra and i == n - 1:  # injected: after the controller steps, before the last write
+                bus.compute_cycles(extra)
             yield bus.write("COMMAND", cmd, axis=i)
         commit = bus.write("TRIGGER", bus.pack("TRIGGER", irq_ack=1, commit=1))
         yield commit

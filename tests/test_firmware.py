@@ -146,9 +146,7 @@ def test_interrupt_issues_the_snapshot_reads_then_commands_then_one_commit():
         "POSITION_0",
         "POSITION_1",
         "POSITION_2",
-        "ENC_ERRORS_0",
-        "ENC_ERRORS_1",
-        "ENC_ERRORS_2",
+        "ENC_ERRORS_0",  # strobe 0 is axis 0's housekeeping phase
         "COMMAND_0",
         "COMMAND_1",
         "COMMAND_2",
@@ -220,17 +218,28 @@ def test_estimator_declaring_registers_the_firmware_cannot_serve_is_refused(regi
 
 def test_interrupt_cycles_follow_the_target_costs_by_hand():
     # C28x: isr_entry 14, xbus_read 5, xbus_write 4, load 1, branch 4, isr_exit 8; 3 DSP/FPGA.
-    # FPGA cycle m after the irq is DSP cycle 3·m - 2. 8 reads from DSP 14 (FPGA +5): each waits
-    # for its data, back at the start of FPGA m + 3 (3 FPGA cycles = 9 DSP cycles): the first at
-    # 3·8 - 2 = 22, the last at 22 + 7·9 = 85; stored reference: 3 axes x 3 words = 9 loads -> 94;
-    # 3 steps x 400 -> 1294; writes: the first at 1294 (FPGA +432), then each in the next 3-cycle
-    # slot m = 435, 438, 441 (DSP 3·m - 2) -> last write at 1321 + 4 = 1325; isr_exit -> 1333.
+    # DSP cycle d issues in FPGA cycle ceil(d / 3) after the irq; FPGA cycle m starts at DSP
+    # 3·m - 2. 6 reads (strobe 0 reads ENC_ERRORS_0 only) from DSP 14 (FPGA +5): each waits for its
+    # data, back at the start of FPGA m + 3 (9 DSP cycles): the first at 22, the last at
+    # 22 + 5·9 = 67; stored reference: 3 axes x 3 words = 9 loads -> 76; each axis's step (400)
+    # then its COMMAND write (4): 476 (FPGA +159), 880 (+294), 1284 (+428), the bus free each
+    # time; TRIGGER at 1288 waits for the slot after 428, FPGA 431 = DSP 1291 -> 1295; isr_exit
+    # -> 1303.
     fw = make_firmware()
     _model, (r,), _ = run_strobes(fw, 1)
-    assert r.dsp_cycles == 1333
+    assert r.dsp_cycles == 1303
     irq = fw.timebase.irq_cycle(0)
-    assert [t.fpga_cycle - irq for t in r.transactions] == [5, 8, 11, 14, 17, 20, 23, 26, 432, 435, 438, 441]
-    assert r.cpu_load == pytest.approx(1333 / 150_000)
+    assert [t.fpga_cycle - irq for t in r.transactions] == [5, 8, 11, 14, 17, 20, 159, 294, 428, 431]
+    assert r.cpu_load == pytest.approx(1303 / 150_000)
+
+
+def test_interrupt_reads_each_axis_enc_errors_once_per_check_period_at_its_own_phase():
+    """The housekeeping is spread: axis i on the strobes k with k % period == i·period // n, so no
+    interrupt pays for more than one ENC_ERRORS read (period 10, 3 axes: phases 0, 3, 6)."""
+    fw = make_firmware()
+    _model, results, _ = run_strobes(fw, 20)
+    reads = [[t.axis for t in r.transactions if t.name == "ENC_ERRORS"] for r in results]
+    assert reads == [[0], [], [], [1], [], [], [2], [], [], []] * 2
 
 
 def test_commit_feeds_the_watchdog_in_the_fpga_model():

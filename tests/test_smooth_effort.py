@@ -70,7 +70,9 @@ def test_the_b_bar_margin_is_chosen_with_the_estimator_and_changing_one_leaves_t
     assert b_bars("backdiff") == bd
     assert b_bars("mtdiff") == pytest.approx([b * 4.0 / 3.0 for b in bd])
     # backdiff keeps the paper's law: no rest band
-    assert all(law.params.rest_band_rad == 0 for law in controllers.build("mdds", exp, params))
+    assert all(
+        law.params.rest_band_rad == 0 for law in controllers.build("mdds", exp, params, estimator="backdiff")
+    )
 
 
 def test_float_rest_band_changes_nothing_while_the_reference_moves_and_holds_the_command_at_rest():
@@ -209,13 +211,15 @@ def test_mdds_with_mtdiff_keeps_experiment2_rms_error_within_the_issues_0_02_mra
     assert np.all(_rms_mrad(exp2["mdds"]) <= 0.02)
 
 
-def test_isr_with_mtdiff_meets_its_deadlines_and_exceeds_1000_c28x_cycles_by_no_more_than_the_rest_band(exp2):
-    """Issue 12 asks <= 1000 cycles for the whole ISR; the rest band's dead zones (census: 2 loads,
-    6 branches, 2 subs per axis) are what may go beyond it (docs/experiments.md)."""
+def test_whole_isr_with_mtdiff_and_the_rest_band_fits_1000_c28x_cycles_and_meets_its_deadlines(exp2):
+    """Issue 12: <= 1000 cycles for the whole ISR, every interrupt of the run (the ENC_ERRORS
+    housekeeping included), with the rest band's dead zones in the law (census: 2 loads,
+    6 branches, 2 subs per axis)."""
     band, plain = _band_law()
-    extra = 3 * (band.step_cycles(C28X_150MHZ) - plain.step_cycles(C28X_150MHZ))
-    assert extra == 3 * (2 * 1 + 6 * 4 + 2 * 1)
-    assert max(exp2["mdds"].meta.dsp_cycles.tolist()) <= 1000 + extra
+    extra = band.step_cycles(C28X_150MHZ) - plain.step_cycles(C28X_150MHZ)
+    assert extra == 2 * 1 + 6 * 4 + 2 * 1
+    assert exp2["mdds"].meta.target == C28X_150MHZ.name
+    assert max(exp2["mdds"].meta.dsp_cycles.tolist()) <= 1000
     assert exp2["mdds"].meta.missed_deadlines == []
 
 
