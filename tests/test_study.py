@@ -180,11 +180,12 @@ def test_local_processes_give_the_rows_of_the_in_process_run(tmp_path):
 
 
 def test_a_batched_study_gives_the_rows_of_single_runs(tmp_path):
-    # PID and ADRC are smooth laws: the batch backend gives their counts exactly (tests/test_batch.py)
+    # PID and ADRC are smooth laws: the batch backend gives their counts exactly (tests/test_batch.py);
+    # it runs backdiff only, so the spec names it (the default estimator is mtdiff)
     text = (
         TINY.replace('experiment = "step"', 'experiment = "trajectory"')
         .replace('["mdds", "adrc"]', '["pid-tuned", "adrc"]')
-        .replace("duration_s = 0.15", "duration_s = 0.05")
+        .replace("duration_s = 0.15", 'duration_s = 0.05\nvelocity = ["backdiff"]')
     )
     spec = _spec(tmp_path, text)
     run_study(spec, tmp_path / "one", progress=False, plots=False)

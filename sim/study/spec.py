@@ -6,7 +6,7 @@ before any variant runs; a bad entry is one :class:`SpecError` line naming it as
 experiment = "trajectory"          # a name of sim.experiments.EXPERIMENTS
 controllers = ["mdds", "adrc"]     # names of sim.controllers.CONTROLLERS
 backend = "float"                  # float | model
-velocity = ["backdiff"]            # optional estimator axis (dsp.measure.ESTIMATORS)
+velocity = ["backdiff"]            # optional estimator axis (dsp.measure.ESTIMATORS; default mtdiff)
 samples = 0                        # 0: the full grid; N: N seeded random draws from the ranges
 seed = 1                           # the draws' seed
 duration_s = 0.5                   # optional: shorten the experiment (default: its own)
@@ -206,7 +206,7 @@ def _names(study: dict[str, Any], key: str, choices, default: tuple[str, ...] | 
 def parse_spec(data: dict[str, Any], base: Path = Path()) -> StudySpec:
     """Check a spec's TOML tables (``base``: the folder that ``params`` is relative to)."""
     from deltaservo.dsp.measure import ESTIMATORS
-    from deltaservo.sim.controllers import CONTROLLERS
+    from deltaservo.sim.controllers import CONTROLLERS, DEFAULT_ESTIMATOR
     from deltaservo.sim.experiments import EXPERIMENTS
 
     for table in data:
@@ -225,7 +225,7 @@ def parse_spec(data: dict[str, Any], base: Path = Path()) -> StudySpec:
     backend = study.get("backend", "float")
     if backend not in BACKENDS:
         raise SpecError(f"study.backend must be one of {', '.join(BACKENDS)}, not {backend!r}")
-    velocity = _names(study, "velocity", list(ESTIMATORS), ("backdiff",))
+    velocity = _names(study, "velocity", list(ESTIMATORS), (DEFAULT_ESTIMATOR,))
     samples, seed = study.get("samples", 0), study.get("seed", 1)
     for key, v in (("samples", samples), ("seed", seed)):
         if isinstance(v, bool) or not isinstance(v, int) or v < 0:
