@@ -1,9 +1,9 @@
 """``deltaservo cosim step|trajectory|trajectory-fast``: an experiment on the generated Verilog (cocotb).
 
-Results (``<out>/<name>/<controller>_cosim.csv``, ``waves.fst`` with ``--waves``, ``logs/`` with
-``--keep-logs``) replace the previous ones only when the run succeeded; the simulator's own files
-(job, progress, result, results.xml, sim.log) live in a run folder of the build cache, removed
-after a successful run and kept, and named, after a failed one.
+Results (``<out>/<name>/<controller>_cosim.csv``, ``waves.fst`` + ``waves.gtkw`` with ``--waves``,
+``logs/`` with ``--keep-logs``) replace the previous ones only when the run succeeded; the
+simulator's own files (job, progress, result, results.xml, sim.log) live in a run folder of the
+build cache, removed after a successful run and kept, and named, after a failed one.
 """
 
 from __future__ import annotations
@@ -50,7 +50,26 @@ def add_arguments(parser):
     parser.add_argument(
         "--waves",
         action="store_true",
-        help="write waves.fst (GTKWave or Surfer) into the output folder (see docs/cosim.md for sizes)",
+        help="write waves.fst and a GTKWave save file waves.gtkw into the output folder "
+        "(cost per scope: docs/cosim.md, Waves)",
+    )
+    parser.add_argument(
+        "--waves-scope",
+        metavar="SCOPE",
+        help="what --waves traces: top (testbench pins only), axis (plus decoders, command, "
+        "outputs, safety), all, or a depth N (default: all; implies --waves)",
+    )
+    parser.add_argument(
+        "--waves-from-ms",
+        type=float,
+        metavar="MS",
+        help="start tracing at this simulated time (default: 0; implies --waves)",
+    )
+    parser.add_argument(
+        "--waves-to-ms",
+        type=float,
+        metavar="MS",
+        help="stop tracing at this simulated time (default: the end; implies --waves)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
@@ -93,6 +112,29 @@ def _validate(args, params):
     return require_number("--duration", args.duration, h, exp.duration_s)
 
 
+def _waves_options(args, duration_s: float):
+    """The waves options (None without any waves option), checked against the run's duration."""
+    from deltaservo.common import require_number
+    from deltaservo.sim.cosim.waves import WavesOptions, parse_scope
+
+    given = (args.waves_scope, args.waves_from_ms, args.waves_to_ms)
+    if not args.waves and all(v is None for v in given):
+        return None
+    try:
+        scope = parse_scope(args.waves_scope if args.waves_scope is not None else "all")
+    except ValueError:
+        raise ValueError(
+            f"--waves-scope must be top, axis, all or a depth >= 1, not {args.waves_scope!r}"
+        ) from None
+    run_ms = duration_s * 1e3
+    lo = hi = None
+    if args.waves_from_ms is not None:
+        lo = require_number("--waves-from-ms", args.waves_from_ms, 0.0, run_ms, hi_open=True)
+    if args.waves_to_ms is not None:
+        hi = require_number("--waves-to-ms", args.waves_to_ms, lo or 0.0, run_ms, lo_open=True)
+    return WavesOptions(scope, None if lo is None else lo / 1e3, None if hi is None else hi / 1e3)
+
+
 def run(args) -> int:
     import pathlib
     import shutil
@@ -104,11 +146,13 @@ def run(args) -> int:
 
     params = project_from_args(args)  # --project or --config (sim/project.py)
     duration_s = _validate(args, params)
+    waves = _waves_options(args, duration_s)
     out = pathlib.Path(args.out) / args.name
     check_output_folder(out)
     owns = [
         f"{args.controller}_cosim.csv",
         "waves.fst",
+        "waves.gtkw",
         "logs",
         *INTERNAL_FILES,
     ]  # internal files: left by older versions
@@ -136,7 +180,7 @@ def run(args) -> int:
             bar.update(round(done_s * 1000) - bar.n)
 
     try:
-        status = _run_staged(args, params, out, owns, work, progress, lambda: bar)
+        status = _run_staged(args, params, out, owns, work, progress, lambda: bar, waves)
     except _CosimFailed:
         raise  # the run folder stays: the message names its log
     except BaseException:
@@ -147,7 +191,7 @@ def run(args) -> int:
     return status
 
 
-def _run_staged(args, params, out, owns, work, progress, bar):
+def _run_staged(args, params, out, owns, work, progress, bar, waves):
     import shutil
 
     from deltaservo.common import StagedOutput
@@ -165,7 +209,7 @@ def _run_staged(args, params, out, owns, work, progress, bar):
                 duration_s=args.duration,
                 project=params,  # --project or --config, with its build and design
                 out_dir=work,
-                waves=args.waves,
+                waves=waves or False,
                 progress=progress,
                 estimator=args.velocity,
             )
@@ -176,8 +220,9 @@ def _run_staged(args, params, out, owns, work, progress, bar):
                 bar().close()
         m = r.meta
         report.write_csv(r, stage / csv_name, velocity=args.velocity)
-        if args.waves and (work / "waves.fst").is_file():
-            shutil.move(work / "waves.fst", stage / "waves.fst")
+        for name in ("waves.fst", "waves.gtkw"):
+            if waves is not None and (work / name).is_file():
+                shutil.move(work / name, stage / name)
         if args.keep_logs:
             (stage / "logs").mkdir()
             for name in INTERNAL_FILES:
@@ -215,8 +260,14 @@ def _run_staged(args, params, out, owns, work, progress, bar):
             )
             print("model backend: " + ("identical, sample for sample" if same else "DIFFERS"))
             status = 0 if same else 1
-    if args.waves:
+    if waves is not None:
         w = out / "waves.fst"
         size = w.stat().st_size if w.is_file() else 0
-        print(f"waves: {w} ({size / 1e6:.1f} MB, {size / 1e3 / max(r.t_s.size, 1):.0f} kB per simulated ms)")
+        lo_s = waves.from_s or 0.0
+        hi_s = waves.to_s if waves.to_s is not None else r.t_s.size * params.control_period_s
+        ms = max((hi_s - lo_s) * 1e3, 1e-9)
+        print(
+            f"waves: {w} (scope {waves.scope}, {lo_s * 1e3:g}..{hi_s * 1e3:g} ms: {size / 1e6:.1f} MB, "
+            f"{size / 1e3 / ms:.0f} kB per traced ms); open with: gtkwave {out / 'waves.gtkw'}"
+        )
     return status

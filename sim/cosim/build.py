@@ -242,16 +242,50 @@ VERILATOR_CONTROL = "`verilator_config\n" + "".join(
 )
 
 
-def _verilator_runner():
+def _verilator_runner(main_cpp: Path | None = None):
+    """The Verilator runner without ``--public-flat-rw``; ``main_cpp``: a waves build's
+    ``main`` (:func:`deltaservo.sim.cosim.waves.verilator_main`) instead of cocotb's."""
+    import cocotb_tools.config
     from cocotb_tools.runner import Verilator
+
+    cocotb_main = str(cocotb_tools.config.share_dir / "lib" / "verilator" / "verilator.cpp")
 
     class _TbPublicVerilator(Verilator):
         def _build_command(self):
             cmds = super()._build_command()
             cmds[0] = [a for a in cmds[0] if a != "--public-flat-rw"]
+            if main_cpp is not None:
+                cmds[0] = [str(main_cpp) if a == cocotb_main else a for a in cmds[0]]
             return cmds
 
     return _TbPublicVerilator()
+
+
+def _icarus_runner():
+    """The Icarus runner whose waves root is ``cosim_waves`` (sim/cosim/waves.py, a source of the
+    build, so a change rebuilds) instead of cocotb's ``$dumpvars(0, ...)`` module, which stays
+    empty; ``vcd = True`` on the instance writes VCD instead of FST (the tests read VCD)."""
+    from cocotb_tools.runner import Icarus
+
+    class _WavesIcarus(Icarus):
+        vcd = False
+
+        def _create_iverilog_dump_file(self) -> None:
+            _write_if_changed(self.iverilog_dump_file, "module cocotb_iverilog_dump();\nendmodule\n")
+
+        def _test_command(self):
+            cmds = super()._test_command()
+            if self.vcd:
+                cmds[0] = ["-vcd" if a == "-fst" else a for a in cmds[0]]
+            return cmds
+
+    return _WavesIcarus()
+
+
+def _cocotb_verilator_main() -> str:
+    import cocotb_tools.config
+
+    return (cocotb_tools.config.share_dir / "lib" / "verilator" / "verilator.cpp").read_text()
 
 
 def _write_if_changed(path: Path, text: str) -> bool:
@@ -280,6 +314,8 @@ class Build:
     build_dir: Path
     regmap: object
     runner: object = field(repr=False)
+    #: the ``axis`` waves scope's core blocks (:func:`deltaservo.sim.cosim.waves.axis_instances`)
+    waves_instances: tuple = ()
 
     def run(
         self,
@@ -289,13 +325,16 @@ class Build:
         *,
         testcase: str | None = None,
         waves_path=None,
+        waves_options=None,
         extra_env: dict | None = None,
     ) -> dict:
         """Run the cocotb tests of ``test_module`` (an importable module name) in ``test_dir``.
 
         ``job`` (JSON-serialisable) is written to :data:`JOB_FILE` there, with ``build`` (this
         build's configuration) added. ``waves_path`` (needs a ``waves`` build) is the FST file
-        to write. Returns the dict the test body wrote to :data:`RESULT_FILE` (``{}`` if none).
+        to write (Icarus: VCD if it ends in ``.vcd``), ``waves_options`` a
+        :class:`~deltaservo.sim.cosim.waves.WavesOptions` (scope and window; default: all of
+        it). Returns the dict the test body wrote to :data:`RESULT_FILE` (``{}`` if none).
         """
         from cocotb_tools.check_results import get_results
 
@@ -315,10 +354,17 @@ class Build:
             waves_path = Path(waves_path).absolute()
             waves_path.parent.mkdir(parents=True, exist_ok=True)
             kwargs["waves"] = True
+            from deltaservo.sim.cosim import waves as wv
+
+            opts = waves_options or wv.WavesOptions()
             if self.config.simulator == "icarus":
                 plusargs.append(f"+dumpfile_path={waves_path}")
+                plusargs += wv.icarus_plusargs(opts)
             else:
                 test_args += ["--trace-file", str(waves_path)]
+                test_args += wv.verilator_args(opts, list(self.waves_instances))
+        if self.config.simulator == "icarus":
+            self.runner.vcd = waves_path is not None and waves_path.suffix == ".vcd"
         with _outside_pytest():
             try:
                 xml = self.runner.test(
@@ -370,7 +416,6 @@ def _pgo_build(config, build_dir: Path, regmap, runner, build_args: list, args: 
 def build(config: BuildConfig | None = None, cache_dir=None, *, verbose: bool = False) -> Build:
     """Generate and compile ``config`` (default: 3 axes, 50 MHz, DAC + PWM, Icarus) in
     ``cache_dir / config.folder_name()``; a second call with the same configuration reuses it."""
-    from cocotb_tools.runner import get_runner
     from filelock import FileLock
 
     config = config or BuildConfig()
@@ -387,10 +432,14 @@ def build(config: BuildConfig | None = None, cache_dir=None, *, verbose: bool = 
         if not path.startswith(vbin + os.pathsep):
             os.environ["PATH"] = vbin + os.pathsep + path
         os.environ.setdefault("OBJCACHE", "ccache")
-    runner = get_runner(config.simulator) if config.simulator == "icarus" else _verilator_runner()
+    from deltaservo.sim.cosim import waves as wv
+
+    main_cpp = build_dir / "cosim_main.cpp" if config.waves else None
+    runner = _icarus_runner() if config.simulator == "icarus" else _verilator_runner(main_cpp)
     with FileLock(str(build_dir) + ".lock"):
         build_dir.mkdir(parents=True, exist_ok=True)
         texts = hdl_generate.render(**config.core_params())
+        instances = tuple(wv.axis_instances(texts[hdl_generate.OUTPUT_FILES[0]], hdl_generate.TOP_NAME))
         core_v = build_dir / hdl_generate.OUTPUT_FILES[0]
         tb_v = build_dir / f"{TB_NAME}.v"
         core_text = texts[hdl_generate.OUTPUT_FILES[0]]
@@ -411,6 +460,14 @@ def build(config: BuildConfig | None = None, cache_dir=None, *, verbose: bool = 
             ),
         )
         sources = [core_v, tb_v]
+        build_args = []
+        if config.waves and config.simulator == "icarus":  # the waves root (sim/cosim/waves.py)
+            waves_v = build_dir / "cosim_waves.v"
+            _write_if_changed(waves_v, wv.icarus_dump_module(core_text, hdl_generate.TOP_NAME))
+            sources.append(waves_v)
+            build_args = ["-s", "cosim_waves"]
+        if main_cpp is not None and config.simulator == "verilator":
+            _write_if_changed(main_cpp, wv.verilator_main(_cocotb_verilator_main()))
         if config.simulator == "verilator":
             from cocotb_tools.runner import VerilatorControlFile
 
@@ -427,13 +484,15 @@ def build(config: BuildConfig | None = None, cache_dir=None, *, verbose: bool = 
             log_file=build_dir / "build.log",
         )
         if config.simulator == "icarus":
-            runner.build(**args)
+            runner.build(build_args=build_args, **args)
         else:
             build_args = list(VERILATOR_ARGS) + (["--trace-fst"] if config.waves else [])
             pgo = [PGO_TRAIN_CYCLES, PGO_GENERATE_ARGS, PGO_USE_ARGS] if config.uses_pgo else None
             stamp_text = json.dumps(
                 {
-                    "sources": [p.read_text() for p in (vlt, core_v, tb_v)],
+                    "sources": [
+                        p.read_text() for p in (vlt, core_v, tb_v, *([main_cpp] if main_cpp else []))
+                    ],
                     "args": build_args,
                     "waves": config.waves,
                     "python": sys.version,
@@ -459,4 +518,4 @@ def build(config: BuildConfig | None = None, cache_dir=None, *, verbose: bool = 
                     else:
                         os.environ["MAKEFLAGS"] = saved
                 write_text_atomic(stamp_file, stamp)
-    return Build(config=config, build_dir=build_dir, regmap=rm, runner=runner)
+    return Build(config=config, build_dir=build_dir, regmap=rm, runner=runner, waves_instances=instances)

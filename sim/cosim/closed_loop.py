@@ -372,7 +372,7 @@ def run_cosim(
     config: str | None = None,
     project=None,
     out_dir=None,
-    waves: bool = False,
+    waves=False,
     fault: dict | None = None,
     cache_dir=None,
     progress=None,
@@ -389,7 +389,9 @@ def run_cosim(
     which one it ran (checked here).
 
     ``duration_s`` shortens the experiment; ``config`` a robot TOML; ``out_dir`` the test folder
-    (default: a fresh temporary one); ``waves`` writes ``waves.fst`` there; ``fault`` a fault
+    (default: a fresh temporary one); ``waves`` (True, or a
+    :class:`~deltaservo.sim.cosim.waves.WavesOptions`: scope and time window, checked against the
+    run) writes ``waves.fst`` and its GTKWave save file ``waves.gtkw`` there; ``fault`` a fault
     scenario of :mod:`deltaservo.sim.cosim.faults`; ``progress(done_s, total_s)`` is called about
     twice a second from a helper thread with the simulated seconds done (polled from the test
     body's :data:`PROGRESS_FILE`); ``pgo=False`` builds Verilator without profile-guided
@@ -419,6 +421,13 @@ def run_cosim(
     for key in loop_options:
         if key not in known:
             raise CosimJobError(f"unknown loop option {key!r}; choose from {', '.join(sorted(known))}")
+    from deltaservo.sim.cosim import waves as wv
+
+    waves_opts = waves if isinstance(waves, wv.WavesOptions) else (wv.WavesOptions() if waves else None)
+    if waves_opts is not None:
+        waves_opts.check_window(exp.duration_s)  # ValueError before any build
+        if waves_opts.file.endswith(".vcd") and simulator != "icarus":
+            raise CosimJobError("VCD waves (a file ending in .vcd) need simulator='icarus'")
     params = project if project is not None else _params(config)
     fpga = build_of(params)  # a project's build (sim/project.py); a robot file: 3 axes, DAC
     check_closed_loop_build(fpga)
@@ -429,7 +438,7 @@ def run_cosim(
         pwm_frequency_hz=fpga.pwm_hz,
         sample_rate_hz=float(params.timing.control_rate_hz),
         simulator=simulator,
-        waves=waves,
+        waves=waves_opts is not None,
         pgo=pgo or simulator != "verilator",
     )
     b = build(cfg, cache_dir)
@@ -470,7 +479,8 @@ def run_cosim(
             "deltaservo.sim.cosim.closed_loop",
             folder,
             job,
-            waves_path=folder / "waves.fst" if waves else None,
+            waves_path=folder / waves_opts.file if waves_opts is not None else None,
+            waves_options=waves_opts,
         )
     finally:
         stop.set()
@@ -481,6 +491,14 @@ def run_cosim(
         if p is not None:
             progress(p[0] / rate, p[1] / rate)
     wall = time.perf_counter() - t_wall
+    if waves_opts is not None:
+        wv.write_gtkw(
+            folder / wv.GTKW_FILE,
+            folder / waves_opts.file,
+            b.regmap,
+            list(b.waves_instances),
+            waves_opts.scope,
+        )
     if res.get("velocity") != [estimator]:
         raise CosimJobError(
             f"the co-simulation ran the estimator {res.get('velocity')!r}, not the job's {estimator!r}"
