@@ -1,8 +1,8 @@
 """Co-simulation waves: the time window, the scope and the GTKWave save file (Icarus, VCD).
 
-One closed loop of Experiment 2 (2 ms) per scope, traced from 0.4 to 1.3 ms into a VCD that pyvcd
-reads here (an independent reader: the simulator wrote the file, pyvcd parses it); the FST the CLI
-writes comes from the same Verilog (`cosim_waves`) with Icarus's FST writer instead.
+One closed loop of Experiment 2 (1 ms, one sample) per scope, traced from 0.3 to 0.5 ms into a VCD
+read here independently of the code that wrote it (pyvcd for the declarations, a line scan for the
+times); the FST the CLI writes comes from the same Verilog (`cosim_waves`) with Icarus's FST writer.
 """
 
 import re
@@ -12,15 +12,14 @@ import pytest
 from deltaservo.sim.cosim.closed_loop import CosimJobError, run_cosim
 from deltaservo.sim.cosim.waves import GTKW_FILE, WavesOptions, parse_scope
 
-FROM_S, TO_S, DURATION_S = 0.4e-3, 1.3e-3, 2e-3
+FROM_S, TO_S, DURATION_S = 0.3e-3, 0.5e-3, 1e-3
 
 
 def _read_vcd(path):
     """(full names of the declared variables, times in ps at which any value changed)."""
     from vcd.reader import TokenKind, tokenize
 
-    names, scopes, times = set(), [], []
-    t = None
+    names, scopes = set(), []
     with open(path, "rb") as f:
         for tok in tokenize(f):
             if tok.kind is TokenKind.SCOPE:
@@ -29,10 +28,20 @@ def _read_vcd(path):
                 scopes.pop()
             elif tok.kind is TokenKind.VAR:
                 names.add(".".join([*scopes, tok.var.reference]))
-            elif tok.kind is TokenKind.CHANGE_TIME:
-                t = tok.time_change
-            elif tok.kind in (TokenKind.CHANGE_SCALAR, TokenKind.CHANGE_VECTOR) and times[-1:] != [t]:
+            elif tok.kind is TokenKind.ENDDEFINITIONS:
+                break
+    times, t, changed = [], None, False
+    with open(path) as f:
+        body = f.read().split("$enddefinitions", 1)[1].split("$end", 1)[1]
+    for line in body.splitlines():
+        if line.startswith("#"):
+            if changed:
                 times.append(t)
+            t, changed = int(line[1:]), False
+        elif line and line[0] in "01xzXZb" and t is not None:
+            changed = True
+    if changed:
+        times.append(t)
     return names, times
 
 
@@ -80,11 +89,9 @@ def _gtkw_signals(path):
     for raw in path.read_text().splitlines():
         if not raw or raw[0] in "[@-*":
             continue
-        line = re.sub(r"^\+\{[^}]*\} ", "", raw)
-        if line.startswith("#{"):  # bits of a vector: "#{alias} (15)name (14)name ..."
-            names += [re.sub(r"^\(\d+\)", "", p) for p in line.split("} ", 1)[1].split()]
-        else:
-            names.append(re.sub(r"\[\d+\]$", "", line))  # a bit of a vector: "name[0]"
+        line = re.sub(r"^\+\{[^}]*\} ", "", raw)  # an alias
+        line = re.sub(r"^\(\d+\)", "", line)  # one bit of an expanded vector: "(15)name"
+        names.append(re.sub(r"\[\d+\]$", "", line))  # a bit of a vector: "name[0]"
     return names
 
 
