@@ -268,6 +268,6 @@ def _run_staged(args, params, out, owns, work, progress, bar, waves):
         ms = max((hi_s - lo_s) * 1e3, 1e-9)
         print(
             f"waves: {w} (scope {waves.scope}, {lo_s * 1e3:g}..{hi_s * 1e3:g} ms: {size / 1e6:.1f} MB, "
-            f"{size / 1e3 / ms:.0f} kB per traced ms); open with: gtkwave {out / 'waves.gtkw'}"
+            f"{size / 1e3 / ms:.0f} kB per traced ms); open with: gtkwave {w} {out / 'waves.gtkw'}"
         )
     return status
