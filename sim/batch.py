@@ -5,11 +5,12 @@ leading variant axis (numpy arrays of shape (B,)), so that numpy's per-call cost
 :class:`BatchPlant` is :class:`~deltaservo.sim.plant.DeltaPlant`'s default integrator
 ("midpoint-rk4") written on arrays, expression for expression in the same order: +, -, ×, ÷ and
 √ are correctly rounded in both, and numpy's cos and sin agree with the math module's on this
-machine (checked in tests/test_batch.py); its tanh (the Coulomb law) differs from math.tanh in
-the last bit for about a quarter of the arguments. So a batch run is the single run up to
-last-bit differences in the friction torque: the encoder counts of a PID run come out the same;
-the one-step laws (MDDS, TDC), whose quantisation dither amplifies a count flipped by such a
-difference, agree in their metrics (tests: within 1 %).
+machine (checked in tests/test_batch.py). The Coulomb law's tanh is computed as
+1 - 2/(exp(2y) + 1), numpy's exp being about three times faster than its tanh (measured in
+docs/performance.md); it differs from math.tanh by about 1e-16 (absolute). So a batch run is
+the single run up to last-bit differences in the friction torque: the encoder counts of a PID
+run come out the same; the one-step laws (MDDS, TDC), whose quantisation dither amplifies a
+count flipped by such a difference, agree in their metrics (tests: within 1 %).
 
 :func:`run_batch` runs one experiment and one controller on B variants that share the time base
 (``timing``) and ideal encoders; the laws (designed per variant, usually on one nominal robot)
@@ -115,7 +116,8 @@ class BatchPlant:
         u = np.minimum(np.maximum(u, -self.limit), self.limit)
         drive = self.kv * u
         before = [s.copy() for s in self.state]
-        self.state = self._run(self.state, (drive[:, 0], drive[:, 1], drive[:, 2]), n_steps)
+        with np.errstate(over="ignore"):  # exp(2y) = inf at high speed: tanh = 1, as it should
+            self.state = self._run(self.state, (drive[:, 0], drive[:, 1], drive[:, 2]), n_steps)
         gone = ~np.all(np.isfinite(np.stack(self.state)), axis=0)
         if gone.any():
             self._fail(gone, "FloatingPointError: the plant blew up (non-finite joint angles)")
@@ -132,7 +134,8 @@ class BatchPlant:
         cpsi = np.array([[1.0], [math.cos(PSI_RAD[1])], [math.cos(PSI_RAD[2])]])
         spsi = np.array([[0.0], [math.sin(PSI_RAD[1])], [math.sin(PSI_RAD[2])]])
         hh, h6 = 0.5 * h, h / 6.0
-        cos, sin, sqrt, tanh, stack = np.cos, np.sin, np.sqrt, np.tanh, np.stack
+        cos, sin, sqrt, exp, stack = np.cos, np.sin, np.sqrt, np.exp, np.stack
+        inv_2ws = 2.0 * inv_ws
         T, W, F = stack(state[:3]), stack(state[3:]), stack(drive_nm)
         nLa = -La
         for _ in range(n_steps):
@@ -193,7 +196,8 @@ class BatchPlant:
             GZ = g * AZ
 
             def accel(wv):
-                Q = G - kd * wv - coul * tanh(wv * inv_ws)
+                # tanh(y) = 1 - 2/(exp(2y) + 1) (see the module docstring)
+                Q = G - kd * wv - coul * (1.0 - 2.0 / (exp(wv * inv_2ws) + 1.0))
                 P = JX * wv
                 vpx = P[0] + P[1] + P[2]
                 P = JY * wv
