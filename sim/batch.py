@@ -402,15 +402,18 @@ def run_batch(
     designs: Sequence[RobotParams] | None = None,
     estimator: str = "backdiff",
     vectorise: bool = True,
+    gains: Sequence[tuple[str, float]] = (),
 ) -> BatchResult:
     """Run ``exp`` with ``controller`` on every robot of ``params`` at once (one timing, ideal
     encoders), the laws of variant i designed on ``designs[i]`` (default: ``params[i]``), fed by
     the float estimator ``estimator``. The laws are stepped as arrays when they can be (PID,
     MDDS, TDC, ADRC with ``backdiff``); otherwise, or with ``vectorise=False``, one variant at a
-    time. Each variant follows its own reference (from its own geometry and timing)."""
+    time. Each variant follows its own reference (from its own geometry and timing). ``gains``:
+    factors on the laws' gains (:func:`deltaservo.sim.study.tune.scale_laws`), the same for all."""
     from deltaservo.sim import controllers
     from deltaservo.sim.experiments import reference_track
     from deltaservo.sim.loop import float_control
+    from deltaservo.sim.study.tune import scale_laws
 
     params = list(params)
     check_batch(params)
@@ -426,8 +429,8 @@ def run_batch(
             ref_of[key] = reference_track(exp, p)
         r = ref_of[key]
         if (d, r.theta0_rad) not in law_of:
-            law_of[(d, r.theta0_rad)] = controllers.build(
-                controller, exp, d, r.theta0_rad, estimator=estimator
+            law_of[(d, r.theta0_rad)] = scale_laws(
+                controllers.build(controller, exp, d, r.theta0_rad, estimator=estimator), gains
             )
         refs.append(r)
         laws.append(law_of[(d, r.theta0_rad)])

@@ -14,6 +14,9 @@ params = "robot.toml"              # optional nominal robot (relative to the spe
 [vary]                             # robot parameters by their TOML path
 "masses.payload_kg" = [0.0, 0.5]                       # a list of values
 "drive.torque_constant_nm_a" = {min = 0.035, max = 0.065, n = 3}   # a range (n: grid points)
+[tune]                             # optional: tune each controller's gains first (study/tune.py)
+tv_budget_v = 40.0                 # TV(u) budget, summed over the joints [V], in (0, 10000]
+passes = 2                         # coordinate-search passes, 1..5 (default 2)
 ```
 
 Every value is checked by :mod:`deltaservo.sim.params` on the nominal robot, alone; a
@@ -37,11 +40,14 @@ import numpy as np
 
 from deltaservo.sim.params import ParamsError, RobotParams, load_params
 
-__all__ = ["SpecError", "StudySpec", "Variant", "load_spec", "parse_spec"]
+__all__ = ["SpecError", "StudySpec", "TuneSpec", "Variant", "load_spec", "parse_spec"]
 
 BACKENDS = ("float", "model")
 _STUDY_KEYS = {"experiment", "controllers", "backend", "velocity", "samples", "seed", "duration_s", "params"}
 _RANGE_KEYS = {"min", "max", "n"}
+_TUNE_KEYS = {"tv_budget_v", "passes"}
+#: the bounded range of tune.tv_budget_v [V]
+TV_BUDGET_RANGE_V = (0.0, 10_000.0)
 #: most variants a spec may ask for (a typo in a grid should not start a week of work)
 MAX_VARIANTS = 100_000
 
@@ -70,6 +76,14 @@ class Variant:
 
 
 @dataclass(frozen=True)
+class TuneSpec:
+    """``[tune]``: the TV(u) budget (summed over the joints, V) and the search's passes."""
+
+    tv_budget_v: float
+    passes: int = 2
+
+
+@dataclass(frozen=True)
 class StudySpec:
     """A checked spec: see the module docstring. ``axes``: path -> values of the grid (lists, or
     the grid points of a range); ``ranges``: path -> (min, max) of the ranges (drawn from when
@@ -85,6 +99,7 @@ class StudySpec:
     nominal: RobotParams
     axes: dict[str, tuple[Any, ...]]
     ranges: dict[str, tuple[float, float]]
+    tune: TuneSpec | None = None
 
     def variants(self) -> list[Variant]:
         """The full grid (``samples`` = 0) or ``samples`` seeded draws: a list value drawn
@@ -210,8 +225,8 @@ def parse_spec(data: dict[str, Any], base: Path = Path()) -> StudySpec:
     from deltaservo.sim.experiments import EXPERIMENTS
 
     for table in data:
-        if table not in ("study", "vary"):
-            raise SpecError(f"unknown table [{table}] (a spec has [study] and [vary])")
+        if table not in ("study", "vary", "tune"):
+            raise SpecError(f"unknown table [{table}] (a spec has [study], [vary] and [tune])")
     study = data.get("study")
     if not isinstance(study, dict):
         raise SpecError("the spec has no [study] table")
@@ -265,7 +280,28 @@ def parse_spec(data: dict[str, Any], base: Path = Path()) -> StudySpec:
         nominal,
         axes,
         ranges,
+        _tune(data.get("tune")),
     )
+
+
+def _tune(raw: Any) -> TuneSpec | None:
+    if raw is None:
+        return None
+    if not isinstance(raw, dict):
+        raise SpecError("[tune] must be a table (tv_budget_v, passes)")
+    for key in raw:
+        if key not in _TUNE_KEYS:
+            raise SpecError(f"unknown key tune.{key} (known: {', '.join(sorted(_TUNE_KEYS))})")
+    lo, hi = TV_BUDGET_RANGE_V
+    budget = raw.get("tv_budget_v")
+    if budget is None:
+        raise SpecError("tune.tv_budget_v is missing")
+    if isinstance(budget, bool) or not isinstance(budget, (int, float)) or not lo < budget <= hi:
+        raise SpecError(f"tune.tv_budget_v must be a number in ({lo:g}, {hi:g}], not {budget!r}")
+    passes = raw.get("passes", 2)
+    if isinstance(passes, bool) or not isinstance(passes, int) or not 1 <= passes <= 5:
+        raise SpecError(f"tune.passes must be an integer in 1..5, not {passes!r}")
+    return TuneSpec(float(budget), passes)
 
 
 def _flatten(vary: dict[str, Any]):

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from deltaservo.sim.params import RobotParams
+from deltaservo.sim.study.tune import scale_laws
 
 __all__ = ["Task", "run_task", "run_tasks_batch", "batch_group", "design_robot", "METRICS", "task_key"]
 
@@ -53,6 +54,8 @@ class Task:
     nominal: RobotParams
     variant_index: int
     values: tuple[tuple[str, Any], ...]
+    #: tuned factors on the design's gains (:mod:`.tune`), () for the design as it is
+    gains: tuple[tuple[str, float], ...] = ()
 
 
 def task_key(task: Task) -> str:
@@ -66,6 +69,8 @@ def task_key(task: Task) -> str:
         "nominal": repr(task.nominal),
         "values": task.values,
     }
+    if task.gains:  # untuned tasks keep their earlier keys (their finished runs stay valid)
+        what["gains"] = task.gains
     return hashlib.sha256(json.dumps(what, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -100,6 +105,7 @@ def _run_float(exp, task: Task, params: RobotParams, design: RobotParams):
 
     s = Schedule.build(exp, params)
     laws = controllers.build(task.controller, exp, design, s.ref.theta0_rad, estimator=task.velocity)
+    laws = scale_laws(laws, task.gains)
     backend = FloatBackend(s.plant, params.timing.plant_steps_per_control, 0, s.encoder_counts)
     log = backend.run(s.n_samples, float_control(laws, s.ref, params.counts_per_rad))
     meta = FloatMeta(params.timing.plant_rate_hz, params.timing.control_rate_hz, 0)
@@ -113,6 +119,7 @@ def _run_model(exp, task: Task, params: RobotParams, design: RobotParams):
 
     ref = reference_track(exp, params)
     designs = controllers.build(task.controller, exp, design, ref.theta0_rad, estimator=task.velocity)
+    designs = scale_laws(designs, task.gains)
     # the variant's loop asks each axis for its law: it gets the nominal design's, quantised
     modules = [(lambda d, cpr, fmts, _j=j: _fixed_point_law(designs[_j], cpr, fmts)) for j in range(3)]
     rate = params.timing.control_rate_hz
@@ -165,7 +172,7 @@ def batch_group(task: Task) -> tuple | None:
     e = p.encoder
     if e.phase_error_deg or e.duty_error or e.once_per_rev_error_counts:
         return None
-    return (task.experiment, task.duration_s, task.controller, repr(task.nominal), p.timing)
+    return (task.experiment, task.duration_s, task.controller, repr(task.nominal), p.timing, task.gains)
 
 
 def run_tasks_batch(tasks: list[Task]) -> list[list[dict[str, Any]]]:
@@ -181,7 +188,7 @@ def run_tasks_batch(tasks: list[Task]) -> list[list[dict[str, Any]]]:
     designs = [design_robot(t.nominal, p) for t, p in zip(tasks, params)]
     exp = _experiment(tasks[0])
     with np.errstate(all="ignore"):
-        result = run_batch(exp, tasks[0].controller, params, designs)
+        result = run_batch(exp, tasks[0].controller, params, designs, gains=tasks[0].gains)
     wall = (time.perf_counter() - t0) / len(tasks)
     from deltaservo.sim.experiments import reference_track
     from deltaservo.sim.results import FloatMeta
