@@ -163,26 +163,6 @@ def _make_split_stepper(params: RobotParams):
         t1, t2, t3, w1, w2, w3 = state
         F1, F2, F3 = drive_nm
 
-        def accel(w1, w2, w3):
-            # velocity-dependent part, configuration held (see the loop below)
-            q1 = G1 - kd * w1 - coul * tanh(w1 * inv_ws)
-            q2 = G2 - kd * w2 - coul * tanh(w2 * inv_ws)
-            q3 = G3 - kd * w3 - coul * tanh(w3 * inv_ws)
-            vpx = j11 * w1 + j12 * w2 + j13 * w3
-            vpy = j21 * w1 + j22 * w2 + j23 * w3
-            vpz = j31 * w1 + j32 * w2 + j33 * w3
-            dx, dz = vpx - b1x * w1, vpz - b1z * w1
-            r1 = e1 * q1 + ka1 * w1 * w1 - (dx * dx + vpy * vpy + dz * dz) + gz1
-            dx, dy, dz = vpx - b2x * w2, vpy - b2y * w2, vpz - b2z * w2
-            r2 = e2 * q2 + ka2 * w2 * w2 - (dx * dx + dy * dy + dz * dz) + gz2
-            dx, dy, dz = vpx - b3x * w3, vpy - b3y * w3, vpz - b3z * w3
-            r3 = e3 * q3 + ka3 * w3 * w3 - (dx * dx + dy * dy + dz * dz) + gz3
-            return (
-                q1 * inv_Ib - e1 * (A11 * r1 + A12 * r2 + A13 * r3),
-                q2 * inv_Ib - e2 * (A12 * r1 + A22 * r2 + A23 * r3),
-                q3 * inv_Ib - e3 * (A13 * r1 + A23 * r2 + A33 * r3),
-            )
-
         for _ in range(n_steps):
             # ---- configuration terms at the predicted midpoint ----
             m1, m2, m3 = t1 + hh * w1, t2 + hh * w2, t3 + hh * w3
@@ -254,14 +234,73 @@ def _make_split_stepper(params: RobotParams):
             )
             G1, G2, G3 = F1 + g_arm * ca, F2 + g_arm * cb, F3 + g_arm * cc
             gz1, gz2, gz3 = g * a1z, g * a2z, g * a3z
-            # ---- RK4 stages in ω (θ̇ = ω exactly; θ̈ from accel) ----
-            a1, a2, a3 = accel(w1, w2, w3)
+            # ---- RK4 stages in ω (θ̇ = ω exactly; θ̈ from the velocity-dependent terms with the
+            # configuration held; tq: net joint torque, rq: right side of the λ system), written
+            # out four times with the same expressions: a function per stage cost a call and
+            # closure lookups per stage (docs/performance.md) ----
+            tq1 = G1 - kd * w1 - coul * tanh(w1 * inv_ws)
+            tq2 = G2 - kd * w2 - coul * tanh(w2 * inv_ws)
+            tq3 = G3 - kd * w3 - coul * tanh(w3 * inv_ws)
+            vpx = j11 * w1 + j12 * w2 + j13 * w3
+            vpy = j21 * w1 + j22 * w2 + j23 * w3
+            vpz = j31 * w1 + j32 * w2 + j33 * w3
+            dx, dz = vpx - b1x * w1, vpz - b1z * w1
+            rq1 = e1 * tq1 + ka1 * w1 * w1 - (dx * dx + vpy * vpy + dz * dz) + gz1
+            dx, dy, dz = vpx - b2x * w2, vpy - b2y * w2, vpz - b2z * w2
+            rq2 = e2 * tq2 + ka2 * w2 * w2 - (dx * dx + dy * dy + dz * dz) + gz2
+            dx, dy, dz = vpx - b3x * w3, vpy - b3y * w3, vpz - b3z * w3
+            rq3 = e3 * tq3 + ka3 * w3 * w3 - (dx * dx + dy * dy + dz * dz) + gz3
+            a1 = tq1 * inv_Ib - e1 * (A11 * rq1 + A12 * rq2 + A13 * rq3)
+            a2 = tq2 * inv_Ib - e2 * (A12 * rq1 + A22 * rq2 + A23 * rq3)
+            a3 = tq3 * inv_Ib - e3 * (A13 * rq1 + A23 * rq2 + A33 * rq3)
             p1, p2, p3 = w1 + hh * a1, w2 + hh * a2, w3 + hh * a3
-            b1, b2, b3 = accel(p1, p2, p3)
+            tq1 = G1 - kd * p1 - coul * tanh(p1 * inv_ws)
+            tq2 = G2 - kd * p2 - coul * tanh(p2 * inv_ws)
+            tq3 = G3 - kd * p3 - coul * tanh(p3 * inv_ws)
+            vpx = j11 * p1 + j12 * p2 + j13 * p3
+            vpy = j21 * p1 + j22 * p2 + j23 * p3
+            vpz = j31 * p1 + j32 * p2 + j33 * p3
+            dx, dz = vpx - b1x * p1, vpz - b1z * p1
+            rq1 = e1 * tq1 + ka1 * p1 * p1 - (dx * dx + vpy * vpy + dz * dz) + gz1
+            dx, dy, dz = vpx - b2x * p2, vpy - b2y * p2, vpz - b2z * p2
+            rq2 = e2 * tq2 + ka2 * p2 * p2 - (dx * dx + dy * dy + dz * dz) + gz2
+            dx, dy, dz = vpx - b3x * p3, vpy - b3y * p3, vpz - b3z * p3
+            rq3 = e3 * tq3 + ka3 * p3 * p3 - (dx * dx + dy * dy + dz * dz) + gz3
+            b1 = tq1 * inv_Ib - e1 * (A11 * rq1 + A12 * rq2 + A13 * rq3)
+            b2 = tq2 * inv_Ib - e2 * (A12 * rq1 + A22 * rq2 + A23 * rq3)
+            b3 = tq3 * inv_Ib - e3 * (A13 * rq1 + A23 * rq2 + A33 * rq3)
             q1, q2, q3 = w1 + hh * b1, w2 + hh * b2, w3 + hh * b3
-            c1, c2_, c3_ = accel(q1, q2, q3)
+            tq1 = G1 - kd * q1 - coul * tanh(q1 * inv_ws)
+            tq2 = G2 - kd * q2 - coul * tanh(q2 * inv_ws)
+            tq3 = G3 - kd * q3 - coul * tanh(q3 * inv_ws)
+            vpx = j11 * q1 + j12 * q2 + j13 * q3
+            vpy = j21 * q1 + j22 * q2 + j23 * q3
+            vpz = j31 * q1 + j32 * q2 + j33 * q3
+            dx, dz = vpx - b1x * q1, vpz - b1z * q1
+            rq1 = e1 * tq1 + ka1 * q1 * q1 - (dx * dx + vpy * vpy + dz * dz) + gz1
+            dx, dy, dz = vpx - b2x * q2, vpy - b2y * q2, vpz - b2z * q2
+            rq2 = e2 * tq2 + ka2 * q2 * q2 - (dx * dx + dy * dy + dz * dz) + gz2
+            dx, dy, dz = vpx - b3x * q3, vpy - b3y * q3, vpz - b3z * q3
+            rq3 = e3 * tq3 + ka3 * q3 * q3 - (dx * dx + dy * dy + dz * dz) + gz3
+            c1 = tq1 * inv_Ib - e1 * (A11 * rq1 + A12 * rq2 + A13 * rq3)
+            c2_ = tq2 * inv_Ib - e2 * (A12 * rq1 + A22 * rq2 + A23 * rq3)
+            c3_ = tq3 * inv_Ib - e3 * (A13 * rq1 + A23 * rq2 + A33 * rq3)
             r1, r2, r3 = w1 + h * c1, w2 + h * c2_, w3 + h * c3_
-            d1_, d2_, d3_ = accel(r1, r2, r3)
+            tq1 = G1 - kd * r1 - coul * tanh(r1 * inv_ws)
+            tq2 = G2 - kd * r2 - coul * tanh(r2 * inv_ws)
+            tq3 = G3 - kd * r3 - coul * tanh(r3 * inv_ws)
+            vpx = j11 * r1 + j12 * r2 + j13 * r3
+            vpy = j21 * r1 + j22 * r2 + j23 * r3
+            vpz = j31 * r1 + j32 * r2 + j33 * r3
+            dx, dz = vpx - b1x * r1, vpz - b1z * r1
+            rq1 = e1 * tq1 + ka1 * r1 * r1 - (dx * dx + vpy * vpy + dz * dz) + gz1
+            dx, dy, dz = vpx - b2x * r2, vpy - b2y * r2, vpz - b2z * r2
+            rq2 = e2 * tq2 + ka2 * r2 * r2 - (dx * dx + dy * dy + dz * dz) + gz2
+            dx, dy, dz = vpx - b3x * r3, vpy - b3y * r3, vpz - b3z * r3
+            rq3 = e3 * tq3 + ka3 * r3 * r3 - (dx * dx + dy * dy + dz * dz) + gz3
+            d1_ = tq1 * inv_Ib - e1 * (A11 * rq1 + A12 * rq2 + A13 * rq3)
+            d2_ = tq2 * inv_Ib - e2 * (A12 * rq1 + A22 * rq2 + A23 * rq3)
+            d3_ = tq3 * inv_Ib - e3 * (A13 * rq1 + A23 * rq2 + A33 * rq3)
             t1 += h6 * (w1 + 2.0 * (p1 + q1) + r1)
             t2 += h6 * (w2 + 2.0 * (p2 + q2) + r2)
             t3 += h6 * (w3 + 2.0 * (p3 + q3) + r3)
