@@ -18,6 +18,9 @@ __all__ = [
     "joint_metrics",
     "tool_errors_mm",
     "total_variation",
+    "PointMetrics",
+    "point_errors_mm",
+    "point_settling",
 ]
 
 
@@ -112,3 +115,49 @@ def tool_errors_mm(forward, theta_rad, theta_ref_rad) -> tuple[float, float]:
     d = forward(np.asarray(theta_ref_rad)) - forward(np.asarray(theta_rad))
     dist = np.linalg.norm(d, axis=-1) * 1e3
     return float(np.sqrt(np.mean(dist**2))), float(dist.max())
+
+
+@dataclass(frozen=True)
+class PointMetrics:
+    """How the tool arrives at a target point: ``error_at_arrival_mm`` the tool error at the
+    first sample at or after the arrival instant, ``settling_s`` the settling time (see
+    :func:`point_settling`, NaN if it does not settle within the window), ``error_at_end_mm`` at
+    the window's last sample, ``band_mm`` the settling band."""
+
+    error_at_arrival_mm: float
+    settling_s: float
+    error_at_end_mm: float
+    band_mm: float
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def point_errors_mm(forward, theta_rad, point_m) -> np.ndarray:
+    """Euclidean distance (mm, (N,)) between FK(measured ``theta_rad`` (N, 3)) and the fixed
+    ``point_m`` (3,) [m]; ``forward`` maps (N, 3) angles to (N, 3) positions in metres."""
+    return np.linalg.norm(forward(np.asarray(theta_rad)) - np.asarray(point_m), axis=-1) * 1e3
+
+
+def point_settling(t_s, error_mm, t_arrive_s: float, t_end_s: float, band_mm: float) -> PointMetrics:
+    """Arrival figures of a tool error ``error_mm`` (N,) over the window [t_arrive_s, t_end_s].
+
+    Settling time: the time from ``t_arrive_s`` (the instant the reference reaches the point)
+    until the error enters ``band_mm`` for good, i.e. t_s of the first sample in the window after
+    which every sample up to ``t_end_s`` has error <= band_mm, minus t_arrive_s; 0 if the whole
+    window is inside, NaN if the last sample of the window is outside (no settling observed).
+    ValueError if the window holds no sample."""
+    t = np.asarray(t_s, dtype=float)
+    e = np.asarray(error_mm, dtype=float)
+    window = (t >= t_arrive_s - 1e-9) & (t <= t_end_s + 1e-9)
+    if not window.any():
+        raise ValueError(f"no sample in the window [{t_arrive_s:g}, {t_end_s:g}] s")
+    tw, ew = t[window], e[window]
+    outside = ew > band_mm
+    if not outside.any():
+        settling = 0.0
+    elif outside[-1]:
+        settling = float("nan")
+    else:
+        settling = float(tw[np.nonzero(outside)[0][-1] + 1] - t_arrive_s)
+    return PointMetrics(float(ew[0]), settling, float(ew[-1]), float(band_mm))
