@@ -154,7 +154,9 @@ def reference_track(exp: Experiment, params: RobotParams) -> ReferenceTrack:
                 f"{ref.source}: read for {ref.n_samples} samples at {ref.control_rate_hz} Hz, "
                 f"not {n} at {params.timing.control_rate_hz} Hz"
             )
-        return ReferenceTrack(t, ref.theta_rad[:n].copy(), ref.omega_rad_s[:n].copy(), ref.alpha_rad_s2[:n].copy())
+        return ReferenceTrack(
+            t, ref.theta_rad[:n].copy(), ref.omega_rad_s[:n].copy(), ref.alpha_rad_s2[:n].copy()
+        )
     if exp.kind == "pick-place":
         p, dp, ddp = pick_place.cartesian_path(params, exp.cycle_s, exp.dwell_s, t)
     else:
@@ -179,9 +181,8 @@ def resolve(name: str, params: RobotParams, *, path=None, cycle_s=None) -> Exper
         if path is None:
             raise ValueError("the path experiment needs --path FILE.csv (docs/paths.md)")
         ref = load_path_csv(path, params)
-        return dataclasses.replace(
-            exp, duration_s=ref.n_samples / params.timing.control_rate_hz, path=ref, description=f"{ref.source}"
-        )
+        duration_s = ref.n_samples / params.timing.control_rate_hz
+        return dataclasses.replace(exp, duration_s=duration_s, path=ref, description=ref.source)
     if cycle_s is not None:
         lo, hi = pick_place.CYCLE_RANGE_S
         cycle_s = require_number("--cycle-s", cycle_s, lo, hi)

@@ -136,7 +136,8 @@ def check_drive_limits(params: RobotParams, theta_rad, omega_rad_s, alpha_rad_s2
         k, j = (int(i) for i in np.argwhere(fast)[0])
         raise error(
             f"{where(k)}: joint {j + 1} at {abs(omega_rad_s[k, j]):.3g} rad/s is faster than the drives' "
-            f"no-load speed {limit:.3g} rad/s (amplifier_gain_v_v·command_limit_v/(back_emf_v_s_rad·gear_ratio))"
+            f"no-load speed {limit:.3g} rad/s "
+            "(amplifier_gain_v_v·command_limit_v/(back_emf_v_s_rad·gear_ratio))"
         )
     u_lim = params.drive.command_limit_v
     u = feedforward_command_v(params, theta_rad, omega_rad_s, alpha_rad_s2)

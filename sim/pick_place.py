@@ -44,6 +44,7 @@ __all__ = [
     "cartesian_path",
     "arrivals_s",
     "summary",
+    "format_points",
 ]
 
 #: the Adept cycle's lift and traverse (m)
@@ -83,7 +84,9 @@ def scurve(length: float, duration_s: float, t_s):
         a[inside] = a0 + j * tau
         v[inside] = v0 + a0 * tau + j * tau**2 / 2
         s[inside] = s0 + v0 * tau + a0 * tau**2 / 2 + j * tau**3 / 6
-        s0, v0, a0 = s0 + v0 * dur + a0 * dur**2 / 2 + j * dur**3 / 6, v0 + a0 * dur + j * dur**2 / 2, a0 + j * dur
+        s0 += v0 * dur + a0 * dur**2 / 2 + j * dur**3 / 6
+        v0 += a0 * dur + j * dur**2 / 2
+        a0 += j * dur
         start += dur
     done = np.asarray(t_s, dtype=float) >= T
     s[done], v[done], a[done] = length, 0.0, 0.0
@@ -184,3 +187,20 @@ def summary(t_s, theta_rad, params: RobotParams, cycle_s: float, dwell_s: float)
         m = metrics.point_settling(t_s, err, t_arrive, t_arrive + dwell_s, SETTLE_BAND_MM)
         out["points"].append({"point": name, "position_mm": [float(v) * 1e3 for v in point], **m.as_dict()})
     return out
+
+
+def format_points(summaries: list[dict]) -> str:
+    """Console lines of the pick-place figures of ``summaries`` (runner summaries with a
+    ``"pick_place"`` entry): one line per controller and point."""
+    lines = []
+    for s in summaries:
+        pp = s["pick_place"]
+        for p in pp["points"]:
+            settling_s = p["settling_s"]
+            settle = "not settled" if math.isnan(settling_s) else f"settled in {settling_s * 1e3:.0f} ms"
+            lines.append(
+                f"{s['controller']:<13} {p['point']:<5} error {p['error_at_arrival_mm']:.4f} mm at "
+                f"arrival, {settle} (band {p['band_mm']:g} mm), {p['error_at_end_mm']:.4f} mm after "
+                f"{pp['dwell_s']:g} s"
+            )
+    return "\n".join(lines)

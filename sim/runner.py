@@ -16,7 +16,7 @@ import time
 from deltaservo.common import StagedOutput, check_output_folder
 from deltaservo.sim import report
 from deltaservo.sim.controllers import DEFAULT_ESTIMATOR
-from deltaservo.sim.experiments import EXPERIMENTS, Run
+from deltaservo.sim.experiments import EXPERIMENTS, Experiment, Run
 from deltaservo.sim.params import RobotParams
 
 __all__ = [
@@ -29,6 +29,7 @@ __all__ = [
     "check_experiment",
     "check_velocity",
     "add_velocity_argument",
+    "add_reference_arguments",
     "result_set",
     "estimate_wall_s",
 ]
@@ -106,13 +107,17 @@ def check_experiment(
     backend: str,
     *,
     estimator: str = DEFAULT_ESTIMATOR,
+    experiment: Experiment | None = None,
 ) -> None:
     """Everything a run of ``name`` needs, checked before the first run starts (one-line
     ValueError): known experiment, controllers and backend, an estimator the backend runs
-    (:func:`check_velocity`), a reachable reference, a stable plant, and every controller's
-    design (on the model backend also its fixed-point coefficients)."""
+    (:func:`check_velocity`), a reachable reference the drives can follow
+    (:func:`~deltaservo.sim.experiments.check_reference`), a stable plant, and every controller's
+    design (on the model backend also its fixed-point coefficients). ``experiment``: the
+    :class:`~deltaservo.sim.experiments.Experiment` to run instead of the registry's ``name``
+    (a CSV path, a pick-place cycle time: :func:`~deltaservo.sim.experiments.resolve`)."""
     from deltaservo.sim import controllers as ctl
-    from deltaservo.sim.experiments import reference_track
+    from deltaservo.sim.experiments import check_reference, reference_track
     from deltaservo.sim.plant import DeltaPlant
 
     if name not in EXPERIMENTS:
@@ -120,7 +125,8 @@ def check_experiment(
     validate_controllers(controllers)
     check_backend(backend, params)
     check_velocity(estimator, backend)
-    exp = EXPERIMENTS[name]
+    exp = experiment if experiment is not None else EXPERIMENTS[name]
+    check_reference(exp, params)
     ref = reference_track(exp, params)
     counts = list(DeltaPlant(params, theta0_rad=ref.theta0_rad).encoder_counts())
     for c in controllers:
@@ -136,9 +142,12 @@ def result_set(backend: str) -> list[str]:
     return [f"*_{backend}.csv", f"summary_{backend}.json", backend]
 
 
-def estimate_wall_s(name: str, n_controllers: int, params: RobotParams, backend: str) -> float:
+def estimate_wall_s(
+    name: str, n_controllers: int, params: RobotParams, backend: str, experiment: Experiment | None = None
+) -> float:
     """Rough wall time of :func:`run_experiment` (plant steps times a measured cost per step)."""
-    steps = EXPERIMENTS[name].duration_s * params.timing.plant_rate_hz
+    exp = experiment if experiment is not None else EXPERIMENTS[name]
+    steps = exp.duration_s * params.timing.plant_rate_hz
     return n_controllers * steps * _STEP_COST_S.get(backend, _STEP_COST_S["model"])
 
 
@@ -155,6 +164,28 @@ def add_velocity_argument(parser, recorded: str = 'in the CSV and the summary JS
         help="velocity estimator of every law: backdiff (backward difference of the counts), mt "
         "(M/T method on the FPGA's edge timing) or mtdiff (mt's interpolated position, "
         f"differenced); default: %(default)s; recorded {recorded} (docs/control.md)",
+    )
+
+
+def add_reference_arguments(parser) -> None:
+    """``--path`` and ``--cycle-s`` of ``experiment`` and ``cosim`` (read by
+    :func:`~deltaservo.sim.experiments.resolve`)."""
+    from deltaservo.sim.paths import MAX_ROW_STEP_S
+    from deltaservo.sim.pick_place import CYCLE_RANGE_S, DEFAULT_CYCLE_S
+
+    parser.add_argument(
+        "--path",
+        metavar="FILE.csv",
+        help="the path experiment's reference: a CSV of t_s with x_mm,y_mm,z_mm or "
+        f"theta1_rad,theta2_rad,theta3_rad (rows at most {MAX_ROW_STEP_S:g} s apart, resampled to the "
+        "control rate; docs/paths.md)",
+    )
+    parser.add_argument(
+        "--cycle-s",
+        type=float,
+        metavar="S",
+        help=f"pick-place: motion time of the round trip, {CYCLE_RANGE_S[0]:g}..{CYCLE_RANGE_S[1]:g} s "
+        f"(default {DEFAULT_CYCLE_S:g}; refused if the drives cannot follow it)",
     )
 
 
@@ -207,6 +238,7 @@ def run_experiment(
     progress: bool = True,
     *,
     estimator: str = DEFAULT_ESTIMATOR,
+    experiment: Experiment | None = None,
 ) -> tuple[list[Run], list[dict]]:
     """Run experiment ``name`` once per controller; write CSV, JSON and PNGs under ``out_dir/name``.
 
@@ -217,14 +249,20 @@ def run_experiment(
     ``estimator``: every law's velocity estimator (a name of ``dsp.measure.ESTIMATORS``, passed
     to the backend's runner), recorded as "velocity" in each summary run entry and as the CSV's
     last column.
+
+    ``experiment``: run this :class:`~deltaservo.sim.experiments.Experiment` (named ``name``)
+    instead of the registry's; its own figures (pick-place) join each summary run entry
+    (:func:`~deltaservo.sim.experiments.extra_metrics`).
     """
-    check_experiment(name, controllers, params, backend, estimator=estimator)
+    from deltaservo.sim.experiments import extra_metrics
+
+    check_experiment(name, controllers, params, backend, estimator=estimator, experiment=experiment)
     run = _runner(backend)
-    exp = EXPERIMENTS[name]
+    exp = experiment if experiment is not None else EXPERIMENTS[name]
     folder = pathlib.Path(out_dir) / name if out_dir is not None else None
     if folder is not None:
         check_output_folder(folder)
-    estimate = estimate_wall_s(name, len(controllers), params, backend)
+    estimate = estimate_wall_s(name, len(controllers), params, backend, exp)
     long_run = estimate > LONG_RUN_S
     if long_run:
         print(
@@ -256,7 +294,8 @@ def run_experiment(
                     file=sys.stderr,
                 )
             runs.append(r)
-            summaries.append(report.summarize(r, params) | {"velocity": estimator})
+            summary = report.summarize(r, params) | {"velocity": estimator}
+            summaries.append(summary | extra_metrics(exp, r, params))
         if stage is not None:
             for r in runs:
                 report.write_csv(r, stage / f"{r.controller}_{backend}.csv", velocity=estimator)

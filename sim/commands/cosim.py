@@ -1,4 +1,5 @@
-"""``deltaservo cosim step|trajectory|trajectory-fast``: an experiment on the generated Verilog (cocotb).
+"""``deltaservo cosim NAME``: an experiment (a paper's, pick-place or a CSV path) on the generated
+Verilog (cocotb).
 
 Results (``<out>/<name>/<controller>_cosim.csv``, ``waves.fst`` with ``--waves``, ``logs/`` with
 ``--keep-logs``) replace the previous ones only when the run succeeded; the simulator's own files
@@ -29,13 +30,15 @@ HELP = (
 
 def add_arguments(parser):
     from deltaservo.sim.experiments import EXPERIMENTS
-    from deltaservo.sim.runner import add_velocity_argument
+    from deltaservo.sim.runner import add_reference_arguments, add_velocity_argument
 
     parser.add_argument(
         "name",
         choices=list(EXPERIMENTS),
-        help="step (Experiment 1), trajectory (Experiment 2) or trajectory-fast (its 4 Hz stress case)",
+        help="step (Experiment 1), trajectory (Experiment 2), trajectory-fast (its 4 Hz stress case), "
+        "pick-place (the Adept cycle) or path (a reference from --path FILE.csv); docs/paths.md",
     )
+    add_reference_arguments(parser)
     parser.add_argument("--controller", default="mdds", help="one controller (default: %(default)s)")
     add_velocity_argument(parser, 'in the CSV as "velocity"')
     parser.add_argument(
@@ -75,18 +78,19 @@ def estimate_wall_s(duration_s: float, simulator: str) -> float:
 
 
 def _validate(args, params):
-    """Every option checked before any work: returns the simulated duration in seconds."""
+    """Every option checked before any work: returns the experiment (with its --path or
+    --cycle-s) and the simulated duration in seconds."""
     from deltaservo.common import require_number
-    from deltaservo.sim.experiments import EXPERIMENTS
+    from deltaservo.sim.experiments import resolve
     from deltaservo.sim.runner import check_experiment
 
+    exp = resolve(args.name, params, path=args.path, cycle_s=args.cycle_s)
     # the same time base, laws and estimators as the model backend
-    check_experiment(args.name, [args.controller], params, "model", estimator=args.velocity)
-    exp = EXPERIMENTS[args.name]
+    check_experiment(args.name, [args.controller], params, "model", estimator=args.velocity, experiment=exp)
     if args.duration is None:
-        return exp.duration_s
+        return exp, exp.duration_s
     h = params.control_period_s
-    return require_number("--duration", args.duration, h, exp.duration_s)
+    return exp, require_number("--duration", args.duration, h, exp.duration_s)
 
 
 def run(args) -> int:
@@ -98,7 +102,7 @@ def run(args) -> int:
     from deltaservo.sim.params import RobotParams, load_params
 
     params = load_params(args.config) if args.config else RobotParams()
-    duration_s = _validate(args, params)
+    exp, duration_s = _validate(args, params)
     out = pathlib.Path(args.out) / args.name
     check_output_folder(out)
     owns = [
@@ -125,7 +129,7 @@ def run(args) -> int:
             bar.update(round(done_s * 1000) - bar.n)
 
     try:
-        status = _run_staged(args, params, out, owns, work, progress, lambda: bar)
+        status = _run_staged(args, params, exp, out, owns, work, progress, lambda: bar)
     except _CosimFailed:
         raise  # the run folder stays: the message names its log
     except BaseException:
@@ -136,7 +140,7 @@ def run(args) -> int:
     return status
 
 
-def _run_staged(args, params, out, owns, work, progress, bar):
+def _run_staged(args, params, exp, out, owns, work, progress, bar):
     import shutil
 
     from deltaservo.common import StagedOutput
@@ -148,7 +152,7 @@ def _run_staged(args, params, out, owns, work, progress, bar):
     with StagedOutput(out, owns, label=str(out)) as stage:
         try:
             r = run_cosim(
-                args.name,
+                exp,
                 args.controller,
                 simulator=args.sim,
                 duration_s=args.duration,
@@ -173,7 +177,13 @@ def _run_staged(args, params, out, owns, work, progress, bar):
                 if (work / name).is_file():
                     shutil.copy2(work / name, stage / "logs" / name)
         try:
-            print(report.format_table([report.summarize(r, params)]))
+            summary = report.summarize(r, params)
+            print(report.format_table([summary]))
+            if exp.kind == "pick-place":
+                from deltaservo.sim.experiments import extra_metrics
+                from deltaservo.sim.pick_place import format_points
+
+                print(format_points([summary | extra_metrics(exp, r, params)]))
         except ValueError:  # a window too short for the experiment's metrics (e.g. before the step)
             print(f"(no metrics for a {r.t_s.size}-sample window)")
         rate = m.cosim.loop_cycles / m.cosim.loop_wall_s if m.cosim.loop_wall_s else 0.0
@@ -189,10 +199,8 @@ def _run_staged(args, params, out, owns, work, progress, bar):
 
             import numpy as np
 
-            from deltaservo.sim.experiments import EXPERIMENTS
             from deltaservo.sim.model_loop import run_model
 
-            exp = EXPERIMENTS[args.name]
             if args.duration:
                 exp = dataclasses.replace(exp, duration_s=args.duration)
             mod = run_model(exp, args.controller, params, estimator=args.velocity)

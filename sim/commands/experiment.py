@@ -1,20 +1,23 @@
-"""``deltaservo experiment step|trajectory``: one of the paper's experiments, several controllers."""
+"""``deltaservo experiment NAME``: one of the paper's experiments, pick-place or a CSV path, several
+controllers."""
 
 HELP = (
-    "run one of the paper's experiments (step, trajectory, or the 4 Hz stress case) and write metrics, "
-    "CSV, JSON and plots"
+    "run one of the paper's experiments (step, trajectory, or the 4 Hz stress case), the pick-place "
+    "cycle or a CSV path and write metrics, CSV, JSON and plots"
 )
 
 
 def add_arguments(parser):
     from deltaservo.sim.experiments import EXPERIMENTS
-    from deltaservo.sim.runner import add_velocity_argument
+    from deltaservo.sim.runner import add_reference_arguments, add_velocity_argument
 
     parser.add_argument(
         "name",
         choices=list(EXPERIMENTS),
-        help="step (Experiment 1), trajectory (Experiment 2) or trajectory-fast (its 4 Hz stress case)",
+        help="step (Experiment 1), trajectory (Experiment 2), trajectory-fast (its 4 Hz stress case), "
+        "pick-place (the Adept cycle) or path (a reference from --path FILE.csv); docs/paths.md",
     )
+    add_reference_arguments(parser)
     parser.add_argument(
         "--controller",
         default="mdds,pid-paper,pid-tuned",
@@ -36,11 +39,14 @@ def add_arguments(parser):
 
 def run(args) -> int:
     from deltaservo.sim import report
+    from deltaservo.sim.experiments import resolve
     from deltaservo.sim.params import RobotParams, load_params
+    from deltaservo.sim.pick_place import format_points
     from deltaservo.sim.runner import parse_controllers, run_experiment
 
     controllers = parse_controllers(args.controller)
     params = load_params(args.config) if args.config else RobotParams()
+    exp = resolve(args.name, params, path=args.path, cycle_s=args.cycle_s)
     _, summaries = run_experiment(
         args.name,
         controllers,
@@ -49,7 +55,10 @@ def run(args) -> int:
         out_dir=args.out,
         plots=not args.no_plots,
         estimator=args.velocity,
+        experiment=exp,
     )
     print(report.format_table(summaries))
+    if exp.kind == "pick-place":
+        print(format_points(summaries))
     print(f"wrote {args.out}/{args.name}/")
     return 0

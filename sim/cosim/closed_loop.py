@@ -80,12 +80,18 @@ class CosimJobError(ValueError):
 
 
 # --- set-up: the model backend's (deltaservo.sim.model_loop.build_loop) -----------------------
-def _experiment(name: str, duration_s: float | None):
-    from deltaservo.sim.experiments import EXPERIMENTS
+def _experiment(name, duration_s: float | None, spec: dict | None = None, params=None):
+    """The job's experiment: ``name`` an :class:`~deltaservo.sim.experiments.Experiment` or a
+    registry name, rebuilt with the job's ``spec`` (:func:`~deltaservo.sim.experiments.to_spec`:
+    a CSV path, a pick-place cycle time) for ``params``; shortened to ``duration_s``."""
+    from deltaservo.sim.experiments import EXPERIMENTS, Experiment, from_spec
 
-    if name not in EXPERIMENTS:
+    if isinstance(name, Experiment):
+        exp = name
+    elif name not in EXPERIMENTS:
         raise CosimJobError(f"unknown experiment {name!r}; choose from {', '.join(EXPERIMENTS)}")
-    exp = EXPERIMENTS[name]
+    else:
+        exp = from_spec(name, spec, params) if spec else EXPERIMENTS[name]
     if duration_s is not None:
         require_number("duration_s", duration_s, 0, lo_open=True, error=CosimJobError)
         exp = dataclasses.replace(exp, duration_s=float(duration_s))
@@ -127,10 +133,11 @@ def loop_setup(job: dict):
     extra = {int(k): v for k, v in (job.get("isr_extra_dsp_cycles") or {}).items()}  # JSON keys are str
     if "velocity" not in job:
         raise CosimJobError("the job names no velocity estimator (its 'velocity' key)")
+    params = _params(job.get("config"))
     return model_loop.build_loop(
-        _experiment(job["experiment"], job.get("duration_s")),
+        _experiment(job["experiment"], job.get("duration_s"), job.get("reference"), params),
         job["controller"],
-        _params(job.get("config")),
+        params,
         estimator=_estimator(job["velocity"]),
         regmap=regmap,
         filter_cycles=job.get("filter_cycles", 3),
@@ -350,7 +357,7 @@ if _cocotb is not None:
 
 # --- host side ----------------------------------------------------------------------------------
 def run_cosim(
-    experiment: str,
+    experiment,
     controller: str,
     *,
     simulator: str = "icarus",
@@ -365,7 +372,9 @@ def run_cosim(
     estimator: str = DEFAULT_ESTIMATOR,
     **loop_options,
 ):
-    """Run ``experiment`` with ``controller`` in co-simulation and return its
+    """Run ``experiment`` (a registry name or an :class:`~deltaservo.sim.experiments.Experiment`,
+    e.g. a CSV path or a pick-place cycle time, carried in the job as its ``"reference"`` spec)
+    with ``controller`` in co-simulation and return its
     :class:`~deltaservo.sim.experiments.Run` (``backend="cosim"``).
 
     ``estimator``: every axis's bit-true velocity estimator (a name of
@@ -387,6 +396,7 @@ def run_cosim(
 
     from deltaservo.sim import controllers as ctl
     from deltaservo.sim.cosim.build import BuildConfig, build
+    from deltaservo.sim.experiments import to_spec
 
     exp = _experiment(experiment, duration_s)
     _estimator(estimator)
@@ -414,7 +424,8 @@ def run_cosim(
     b = build(cfg, cache_dir)
     folder = Path(out_dir) if out_dir is not None else Path(tempfile.mkdtemp(prefix="deltaservo-cosim-"))
     job = {
-        "experiment": experiment,
+        "experiment": exp.name,
+        "reference": to_spec(exp),
         "controller": controller,
         "duration_s": duration_s,
         "config": str(Path(config).absolute()) if config else None,
