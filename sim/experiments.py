@@ -204,8 +204,14 @@ def check_reference(exp: Experiment, params: RobotParams) -> None:
 
 
 def extra_metrics(exp: Experiment, run: Run, params: RobotParams) -> dict:
-    """The experiment's own figures beside the common ones (pick-place: the points' arrival
-    errors and settling times, :func:`deltaservo.sim.pick_place.summary`; others: none)."""
+    """The experiment's own entries beside the common figures: pick-place its points' arrival
+    errors and settling times (:func:`deltaservo.sim.pick_place.summary`), a path its file (as
+    given), sha256, kind and whether it was resampled; others none."""
+    if exp.kind == "path" and exp.path is not None:
+        ref = exp.path
+        return {
+            "path": {"file": ref.source, "sha256": ref.sha256, "kind": ref.kind, "resampled": ref.resampled}
+        }
     if exp.kind != "pick-place":
         return {}
     return {"pick_place": pick_place.summary(run.t_s, run.theta_rad, params, exp.cycle_s, exp.dwell_s)}

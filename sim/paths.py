@@ -273,7 +273,7 @@ def load_path_csv(path, params: RobotParams) -> PathReference:
                 f"{path} line {lines[r]}: {tcol} {data[r, 0]:g} is not after the previous row's "
                 f"{data[r - 1, 0]:g} (time must increase)"
             )
-        if step[r - 1] > MAX_ROW_STEP_S:
+        if step[r - 1] > MAX_ROW_STEP_S * (1 + 1e-9):  # rows written as k·0.05 may step 0.05 + 1 ulp
             raise PathError(
                 f"{path} line {lines[r]}: {tcol} jumps {step[r - 1]:g} s after the previous row, more "
                 f"than {MAX_ROW_STEP_S:g} s (the longest step a row may take)"
