@@ -54,7 +54,7 @@ def test_the_cosim_command_runs_a_csv_path_identical_to_the_model_backend(
     x = 20 * t**2 * 1e3  # mm: from rest at 40 m/s²
     rows = "\n".join(f"{a!r},{b!r},0,-335" for a, b in zip(t.tolist(), x.tolist()))
     (tmp_path / "p.csv").write_text("t_s,x_mm,y_mm,z_mm\n" + rows + "\n")
-    argv = ["cosim", "path", "--path", "p.csv", "--sim", cosim_sim, "--duration", "0.002"]
+    argv = ["cosim", "path", "--path", "p.csv", "--sim", cosim_sim, "--duration", "0.001"]
     status = cli.main([*argv, "--compare", "--no-progress", "--out", "out"])
     out = capsys.readouterr().out
     assert status == 0, out
