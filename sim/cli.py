@@ -23,6 +23,7 @@ __all__ = ["main", "build_parser", "COMMANDS", "CommandLoadError"]
 #: subcommand name -> module under deltaservo.sim.commands
 COMMANDS = {
     "demo": "demo",
+    "init": "init",
     "experiment": "experiment",
     "identify": "identify",
     "hdl": "hdl",

@@ -31,9 +31,9 @@ from deltaservo.dsp import adrc, ctc, mdds, pid, tdc
 from deltaservo.dsp.control import Reference
 from deltaservo.dsp.measure import FloatEstimator, Measurement, float_estimator
 from deltaservo.sim import dynamics
-from deltaservo.sim.dynamics import joint_first_order_model
 from deltaservo.sim.experiments import Experiment
 from deltaservo.sim.params import RobotParams
+from deltaservo.sim.project import design_of
 
 __all__ = [
     "CONTROLLERS",
@@ -90,7 +90,12 @@ LawFactory = Callable[[Experiment, RobotParams, float, float, FloatEstimator[flo
 
 
 def _design_model(exp: Experiment, params: RobotParams, theta0_rad) -> tuple[np.ndarray, np.ndarray]:
-    return joint_first_order_model(params, theta0_rad)
+    return design_of(params).model(params, theta0_rad)  # a project's identified (a, b), else linearised
+
+
+def _or(value, default):
+    """A project's design value (sim/project.py), or the default here when it gives none."""
+    return default if value is None else value
 
 
 def b_bar_margin(estimator: str) -> float:
@@ -109,8 +114,8 @@ def _mdds_params(
 ) -> mdds.MddsParams:
     band_counts, band_counts_per_sample = REST_BAND_COUNTS.get(estimator, (0.0, 0.0))
     return mdds.MddsParams(
-        c1_1_s=MDDS_C1_1_S,
-        b_bar=mdds.choose_b_bar(b, b_bar_margin(estimator)),
+        c1_1_s=design_of(params).c1_1_s,
+        b_bar=mdds.choose_b_bar(b, _or(design_of(params).b_bar_margin, b_bar_margin(estimator))),
         a_1_s=a,
         h_s=params.control_period_s,
         u_limit_v=params.drive.command_limit_v,
@@ -150,7 +155,11 @@ def _pid_paper(
 def _pid_tuned(
     exp: Experiment, params: RobotParams, a: float, b: float, est: FloatEstimator[float]
 ) -> JointLaw[pid.PidParams, pid.PidState]:
-    p = pid.tuned_params(a, b, h_s=params.control_period_s, u_limit_v=params.drive.command_limit_v)
+    w = design_of(params).pid_bandwidth_rad_s  # a project's, else tuned_params' own default
+    bandwidth = {} if w is None else {"bandwidth_rad_s": w}
+    p = pid.tuned_params(
+        a, b, h_s=params.control_period_s, u_limit_v=params.drive.command_limit_v, **bandwidth
+    )
     return JointLaw("pid-tuned", pid.step, pid.initial_state, p, est)
 
 
@@ -166,7 +175,7 @@ def _adrc(
 ) -> JointLaw[adrc.AdrcParams, adrc.AdrcState]:
     p = adrc.design(
         b,
-        bandwidth_rad_s=_PID_BANDWIDTH_RAD_S,
+        bandwidth_rad_s=_or(design_of(params).pid_bandwidth_rad_s, _PID_BANDWIDTH_RAD_S),
         h_s=params.control_period_s,
         u_limit_v=params.drive.command_limit_v,
     )
@@ -191,7 +200,7 @@ def _ctc(joint: int) -> LawFactory:
             + dynamics.gravity_torque_nm(params, th)
             + d.coulomb_nm * np.tanh(om / d.coulomb_smoothing_rad_s)
         )
-        w = _PID_BANDWIDTH_RAD_S
+        w = _or(design_of(params).pid_bandwidth_rad_s, _PID_BANDWIDTH_RAD_S)  # a project's bandwidth
         p = ctc.CtcParams(
             tuple(tau[:, joint].tolist()),
             tuple(m[:, joint, joint].tolist()),

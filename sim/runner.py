@@ -87,11 +87,12 @@ def check_backend(backend: str, params: RobotParams) -> None:
     if backend in ("model", "sil", "pil"):  # sil and pil run the model backend's loop
         from deltaservo.dsp.target import C28X_150MHZ
         from deltaservo.firmware_model.timebase import TimeBase, TimeBaseError
-        from deltaservo.hdl.regmap import DEFAULT_CLK_HZ
+        from deltaservo.sim.project import build_of, check_closed_loop_build
 
+        check_closed_loop_build(build_of(params))
         try:
             TimeBase(
-                clk_hz=DEFAULT_CLK_HZ,
+                clk_hz=build_of(params).clk_hz,
                 plant_rate_hz=params.timing.plant_rate_hz,
                 control_rate_hz=params.timing.control_rate_hz,
                 dsp_clock_hz=C28X_150MHZ.clock_hz,
@@ -196,16 +197,6 @@ def check_velocity(velocity: str, backend: str) -> None:
 
     if not isinstance(velocity, str) or velocity not in ESTIMATORS:
         raise ValueError(f"--velocity must be one of {', '.join(ESTIMATORS)}, not {velocity!r}")
-    if velocity in ("mt", "mtdiff") and backend == "float":
-        raise ValueError(
-            f"--velocity {velocity} needs the model backend: the float backend does not yet "
-            "supply the encoder's edge times (issue 12 item 1)"
-        )
-    if velocity in ("mt", "mtdiff") and backend in ("sil", "pil"):
-        raise ValueError(
-            f"--velocity {velocity} cannot run on the {backend} backend: the C generator "
-            "translates only the backdiff estimator (docs/firmware-c.md)"
-        )
 
 
 def _runner(backend: str):
@@ -300,7 +291,15 @@ def run_experiment(
             for r in runs:
                 report.write_csv(r, stage / f"{r.controller}_{backend}.csv", velocity=estimator)
             report.write_json(
-                {"experiment": name, "backend": backend, "runs": summaries}, stage / f"summary_{backend}.json"
+                {
+                    "experiment": name,
+                    "backend": backend,
+                    **report.summary_header(  # the project and the designs, for the runs' estimator
+                        params, report.design_record(params, controllers, name, summaries[0].get("velocity"))
+                    ),
+                    "runs": summaries,
+                },
+                stage / f"summary_{backend}.json",
             )
             if plots:
                 from deltaservo.sim.plots import plot_runs

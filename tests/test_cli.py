@@ -67,6 +67,7 @@ BAD_VALUES = {
     "identify --joint": (["identify", "--simulate", "--joint", "4"], ["--joint", "4"]),
     "identify --step-v": (["identify", "--simulate", "--step-v", "abc"], ["--step-v", "'abc'"]),
     "identify FILE.csv": (["identify", "missing.csv"], ["missing.csv"]),
+    "init FILE (exists)": (["init", "bad.toml"], ["bad.toml", "--force"]),
     "hdl generate --axes (not an integer)": (
         ["hdl", "generate", "--axes", "x", "-o", "o"],
         ["--axes", "'x'"],
@@ -223,7 +224,7 @@ def test_demo_passes_velocity_to_its_coefficients_experiments_and_cosimulation(g
     from deltaservo.sim.cosim import demo as cosim_demo
 
     seen = []
-    monkeypatch.setattr(generate, "render", dict)
+    monkeypatch.setattr(generate, "render", lambda **build: {})
     monkeypatch.setattr(runner, "check_experiment", lambda *a, estimator: seen.append(("check", estimator)))
 
     def run_experiment(name, controllers, params, *, backend, out_dir, estimator):

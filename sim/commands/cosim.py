@@ -65,16 +65,20 @@ def add_arguments(parser):
         help="keep the simulator's files (job, result, results.xml, sim.log) in <out>/<name>/logs/",
     )
     parser.add_argument("--config", metavar="FILE", help="robot parameters (TOML, see docs/robot.md)")
+    from deltaservo.sim.project import add_project_option
+
+    add_project_option(parser)
     parser.add_argument(
         "--out", default="out/cosim", metavar="DIR", help="output folder (default: %(default)s)"
     )
 
 
-def estimate_wall_s(duration_s: float, simulator: str) -> float:
-    """Rough wall time of the simulated window (the build comes on top, once)."""
+def estimate_wall_s(duration_s: float, simulator: str, clk_hz: int | None = None) -> float:
+    """Rough wall time of the simulated window at ``clk_hz`` (default: the default build's clock;
+    the build comes on top, once)."""
     from deltaservo.hdl.regmap import DEFAULT_CLK_HZ
 
-    return duration_s * DEFAULT_CLK_HZ / _CYCLES_PER_S[simulator]
+    return duration_s * (clk_hz or DEFAULT_CLK_HZ) / _CYCLES_PER_S[simulator]
 
 
 def _validate(args, params):
@@ -98,10 +102,11 @@ def run(args) -> int:
     import shutil
 
     from deltaservo.common import check_output_folder
+    from deltaservo.sim import report
     from deltaservo.sim.cosim.build import run_dir
-    from deltaservo.sim.params import RobotParams, load_params
+    from deltaservo.sim.project import project_from_args
 
-    params = load_params(args.config) if args.config else RobotParams()
+    params = project_from_args(args)  # --project or --config (sim/project.py)
     exp, duration_s = _validate(args, params)
     out = pathlib.Path(args.out) / args.name
     check_output_folder(out)
@@ -113,9 +118,15 @@ def run(args) -> int:
     ]  # internal files: left by older versions
     work = run_dir(f"{args.name}-{args.controller}")
     print(
+        report.format_design(
+            params, report.design_record(params, [args.controller], args.name, args.velocity)
+        )
+    )
+    print(
         f"co-simulating {args.name}/{args.controller} (velocity {args.velocity}) on {args.sim}: "
         f"{duration_s:g} s simulated, estimated "
-        f"{estimate_wall_s(duration_s, args.sim):.0f} s after the build (log: {work / 'sim.log'}) ..."
+        f"{estimate_wall_s(duration_s, args.sim, params.build.clk_hz):.0f} s after the build "
+        f"(log: {work / 'sim.log'}) ..."
     )
     bar = None
     progress = None
@@ -156,7 +167,7 @@ def _run_staged(args, params, exp, out, owns, work, progress, bar):
                 args.controller,
                 simulator=args.sim,
                 duration_s=args.duration,
-                config=args.config,
+                project=params,  # --project or --config, with its build and design
                 out_dir=work,
                 waves=args.waves,
                 progress=progress,
@@ -179,6 +190,7 @@ def _run_staged(args, params, exp, out, owns, work, progress, bar):
         try:
             summary = report.summarize(r, params)
             print(report.format_table([summary]))
+            print(f"(metrics over the simulated window, {r.t_s.size * params.control_period_s:g} s)")
             if exp.kind == "pick-place":
                 from deltaservo.sim.experiments import extra_metrics
                 from deltaservo.sim.pick_place import format_points

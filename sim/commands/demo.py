@@ -30,6 +30,9 @@ def add_arguments(parser):
 
     parser.add_argument("--out", default="out", metavar="DIR", help="output folder (default: %(default)s)")
     parser.add_argument("--config", metavar="FILE", help="robot parameters (TOML, see docs/robot.md)")
+    from deltaservo.sim.project import add_project_option
+
+    add_project_option(parser)
     parser.add_argument("--no-cosim", action="store_true", help="skip the closing co-simulation")
     add_velocity_argument(parser, "in every experiment's and the co-simulation's outputs")
 
@@ -39,6 +42,7 @@ def _section(title: str) -> None:
 
 
 def run(args) -> int:
+    import functools
     import importlib.util
     import pathlib
     import types
@@ -47,11 +51,12 @@ def run(args) -> int:
     from deltaservo.hdl.generate import render
     from deltaservo.sim import report
     from deltaservo.sim.commands import export_coeffs
-    from deltaservo.sim.params import RobotParams, load_params
+    from deltaservo.sim.project import project_from_args
     from deltaservo.sim.runner import BACKENDS, DEFAULT_CONTROLLERS, check_experiment, run_experiment
 
     # every stage's inputs are checked (and the small outputs rendered) before any work is done
-    params = load_params(args.config) if args.config else RobotParams()
+    params = project_from_args(args)  # --project or --config (sim/project.py)
+    render = functools.partial(render, **params.build.core_params(params.timing.control_rate_hz))  # its build
     out = pathlib.Path(args.out)
     check_output_folder(out)
     coeff_files, coeff_report = export_coeffs.render_files(
@@ -67,6 +72,7 @@ def run(args) -> int:
     hdl_texts = render()  # last: it takes seconds
     cosim = not args.no_cosim and importlib.util.find_spec("deltaservo.sim.cosim.demo") is not None
 
+    print(report.format_design(params, report.design_record(params, controllers, "step", args.velocity)))
     with StagedOutput(out, list(PARTS)) as stage:
         _section("FPGA: Verilog and register map (deltaservo hdl generate)")
         (stage / "hdl").mkdir()

@@ -32,6 +32,9 @@ def add_arguments(parser):
         "emulated Cortex-M4); default: %(default)s",
     )
     parser.add_argument("--config", metavar="FILE", help="robot parameters (TOML, see docs/robot.md)")
+    from deltaservo.sim.project import add_project_option
+
+    add_project_option(parser)
     parser.add_argument("--out", default="out", metavar="DIR", help="output folder (default: %(default)s)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     add_velocity_argument(parser)
@@ -40,12 +43,12 @@ def add_arguments(parser):
 def run(args) -> int:
     from deltaservo.sim import report
     from deltaservo.sim.experiments import resolve
-    from deltaservo.sim.params import RobotParams, load_params
     from deltaservo.sim.pick_place import format_points
+    from deltaservo.sim.project import project_from_args
     from deltaservo.sim.runner import parse_controllers, run_experiment
 
     controllers = parse_controllers(args.controller)
-    params = load_params(args.config) if args.config else RobotParams()
+    params = project_from_args(args)  # --project or --config (sim/project.py)
     exp = resolve(args.name, params, path=args.path, cycle_s=args.cycle_s)
     _, summaries = run_experiment(
         args.name,
@@ -57,6 +60,7 @@ def run(args) -> int:
         estimator=args.velocity,
         experiment=exp,
     )
+    print(report.format_design(params, report.design_record(params, controllers, args.name, args.velocity)))
     print(report.format_table(summaries))
     if exp.kind == "pick-place":
         print(format_points(summaries))

@@ -98,9 +98,15 @@ def _experiment(name, duration_s: float | None, spec: dict | None = None, params
     return exp
 
 
-def _params(config: str | None):
+def _params(config: str | dict | None):
+    """The robot of a job's ``config``: a robot file, a project's values (``sim.project.as_tables``,
+    what :func:`run_cosim` sends for a ``project``) or None (the defaults)."""
     from deltaservo.sim.params import RobotParams, load_params
 
+    if isinstance(config, dict):
+        from deltaservo.sim.project import project_from_data
+
+        return project_from_data(config)
     return load_params(config) if config else RobotParams()
 
 
@@ -226,19 +232,27 @@ async def closed_loop(dut, job: dict, hooks=None, testbench_cls=None) -> dict:
     ctx = LoopContext(loop, tbase, tb=tb, bus=bus, adapter=adapter)
     wall_loop0 = time.perf_counter()
 
+    from deltaservo.sim.pwm_drive import PwmVoltage
+
+    pwm = None if rm.has_dac else PwmVoltage(tbase.cycles_per_plant_step)
+
     async def plant_task():
         last_ldac = tb.dac_stats()["ldac_count"] if rm.has_dac else 0
         for n in range(loop.n_boundaries):
             await tb.wait_cycle(tbase.boundary_cycle(n))
             hooks.on_boundary(n, ctx)
             en = tb.drive_enable()
-            if en:
+            if pwm is not None:  # a PWM-only build: the bridge's mean voltage (sim/pwm_drive.py)
+                u = pwm.volts(tb.pwm_accumulators(), en)
+            elif en:
                 u = [command_to_volts(c) if c is not None else 0.0 for c in tb.dac_commands()]
             else:
                 u = [0.0] * n_ax
             for j, edges in enumerate(loop.boundary(n, u, en)):
                 adapter.add(j, edges)
-            if n % per == 1:  # LDAC records are updated on the edge ending its cycle: read later
+            if (
+                rm.has_dac and n % per == 1
+            ):  # LDAC records are updated on the edge ending its cycle: read later
                 st = tb.dac_stats()
                 if st["ldac_count"] != last_ldac:
                     loop.note_ldac(st["ldac_cycle"])
@@ -363,6 +377,7 @@ def run_cosim(
     simulator: str = "icarus",
     duration_s: float | None = None,
     config: str | None = None,
+    project=None,
     out_dir=None,
     waves: bool = False,
     fault: dict | None = None,
@@ -388,7 +403,8 @@ def run_cosim(
     twice a second from a helper thread with the simulated seconds done (polled from the test
     body's :data:`PROGRESS_FILE`); ``pgo=False`` builds Verilator without profile-guided
     optimisation (``BuildConfig.pgo``: a shorter build for short runs, such as the tests'; Icarus
-    ignores it and keeps its one build); ``loop_options``: ``apply_delay_cycles``,
+    ignores it and keeps its one build); ``project``: a :class:`~deltaservo.sim.project.Project`
+    (robot, FPGA build, design) used instead of ``config``; ``loop_options``: ``apply_delay_cycles``,
     ``watchdog_strobes``, ``filter_cycles``, ``reference_source``, ``isr_extra_dsp_cycles`` (as in
     ``run_model_with``).
     """
@@ -397,6 +413,7 @@ def run_cosim(
     from deltaservo.sim import controllers as ctl
     from deltaservo.sim.cosim.build import BuildConfig, build
     from deltaservo.sim.experiments import to_spec
+    from deltaservo.sim.project import as_tables, build_of, check_closed_loop_build
 
     exp = _experiment(experiment, duration_s)
     _estimator(estimator)
@@ -412,10 +429,14 @@ def run_cosim(
     for key in loop_options:
         if key not in known:
             raise CosimJobError(f"unknown loop option {key!r}; choose from {', '.join(sorted(known))}")
-    params = _params(config)
+    params = project if project is not None else _params(config)
+    fpga = build_of(params)  # a project's build (sim/project.py); a robot file: 3 axes, DAC
+    check_closed_loop_build(fpga)
     cfg = BuildConfig(
-        n_axes=3,
-        output="dac",
+        n_axes=fpga.axes,
+        clk_hz=fpga.clk_hz,
+        output=fpga.output,
+        pwm_frequency_hz=fpga.pwm_hz,
         sample_rate_hz=float(params.timing.control_rate_hz),
         simulator=simulator,
         waves=waves,
@@ -428,7 +449,11 @@ def run_cosim(
         "reference": to_spec(exp),
         "controller": controller,
         "duration_s": duration_s,
-        "config": str(Path(config).absolute()) if config else None,
+        "config": as_tables(project)
+        if project is not None
+        else str(Path(config).absolute())
+        if config
+        else None,
         "fault": fault,
         "velocity": estimator,
         **loop_options,
@@ -439,7 +464,7 @@ def run_cosim(
     stop = threading.Event()
     poller = None
     if progress is not None:
-        rate = float(_params(config).timing.control_rate_hz)
+        rate = float(params.timing.control_rate_hz)
 
         def poll():
             last = None
