@@ -166,17 +166,18 @@ _NO_MODEL = {"pid-paper": "the paper's gains", "ctc": "the robot's dynamics alon
 
 
 def design_record(
-    params: RobotParams, controllers: list[str], experiment: str, estimator: str | None = None
+    params: RobotParams, controllers: list[str], experiment, estimator: str | None = None
 ) -> dict[str, list[dict]]:
     """Per controller, per joint: the design model (``a_1_s``, ``b_rad_s2_v``) and every
-    parameter of the law as designed for ``experiment``'s start pose (what the run used)."""
+    parameter of the law as designed for ``experiment``'s start pose (what the run used);
+    ``experiment`` a name of ``EXPERIMENTS`` or an ``Experiment`` (a CSV path, a pick-place cycle)."""
     import dataclasses
 
     from deltaservo.sim import controllers as ctl
     from deltaservo.sim.experiments import reference_track
     from deltaservo.sim.project import design_of
 
-    exp = EXPERIMENTS[experiment]
+    exp = EXPERIMENTS[experiment] if isinstance(experiment, str) else experiment
     theta0 = reference_track(exp, params).theta0_rad
     a, b = design_of(params).model(params, theta0)
     kw = {"estimator": estimator} if estimator else {}

@@ -295,7 +295,7 @@ def run_experiment(
                     "experiment": name,
                     "backend": backend,
                     **report.summary_header(  # the project and the designs, for the runs' estimator
-                        params, report.design_record(params, controllers, name, summaries[0].get("velocity"))
+                        params, report.design_record(params, controllers, exp, summaries[0].get("velocity"))
                     ),
                     "runs": summaries,
                 },

@@ -117,11 +117,7 @@ def run(args) -> int:
         *INTERNAL_FILES,
     ]  # internal files: left by older versions
     work = run_dir(f"{args.name}-{args.controller}")
-    print(
-        report.format_design(
-            params, report.design_record(params, [args.controller], args.name, args.velocity)
-        )
-    )
+    print(report.format_design(params, report.design_record(params, [args.controller], exp, args.velocity)))
     print(
         f"co-simulating {args.name}/{args.controller} (velocity {args.velocity}) on {args.sim}: "
         f"{duration_s:g} s simulated, estimated "

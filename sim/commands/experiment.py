@@ -60,7 +60,7 @@ def run(args) -> int:
         estimator=args.velocity,
         experiment=exp,
     )
-    print(report.format_design(params, report.design_record(params, controllers, args.name, args.velocity)))
+    print(report.format_design(params, report.design_record(params, controllers, exp, args.velocity)))
     print(report.format_table(summaries))
     if exp.kind == "pick-place":
         print(format_points(summaries))
