@@ -55,6 +55,7 @@ __all__ = [
     "pin_events",
     "hermite_theta",
     "EncoderTooFastError",
+    "LastEdge",
 ]
 
 _TWO_PI = 2.0 * math.pi
@@ -301,3 +302,54 @@ class AxisEncoder:
         self.last_edge_cycle = prev
         self.edges += len(edges)
         return edges
+
+
+class LastEdge:
+    """One axis's encoder over a float run: the count and the last counted edge's age and
+    direction, what the FPGA latches on a strobe (POSITION, EDGE_AGE_CYCLES, ENC_STATUS.direction),
+    from the same Hermite crossings as the bit-true schedule but at their exact times (no FPGA
+    clock, no decoder latency: the float backend is the continuous-time reference; both are
+    below 7 clocks, 0.14 µs at 50 MHz, against a 1 ms sample).
+
+    ``model`` an :class:`EncoderModel`; ``theta0_rad`` the start angle; ``step_s`` the plant
+    step [s]. :meth:`step` is called once per plant step, in order; :meth:`read` gives the
+    readings at the end of the last step. Only the last edge matters, so the steps are kept
+    until a read and searched from the last one back (one crossing search per read while the
+    axis moves, not one per plant step).
+    """
+
+    __slots__ = ("model", "step_s", "_count", "_up", "_steps", "_edge_at", "_pending")
+
+    def __init__(self, model: EncoderModel, theta0_rad: float, step_s: float) -> None:
+        self.model = model
+        self.step_s = step_s
+        self._count = model.count(theta0_rad)
+        self._up = 0
+        self._steps = 0
+        self._edge_at = -math.inf  # the last edge, in plant steps since the start
+        self._pending: list[tuple[float, float, float, float]] = []
+
+    def step(self, theta0: float, omega0: float, theta1: float, omega1: float) -> None:
+        """The plant step from (θ0, ω0) to (θ1, ω1) [rad, rad/s] (consecutive boundaries)."""
+        self._pending.append((theta0, omega0, theta1, omega1))
+
+    def read(self) -> tuple[int, float, int]:
+        """``(count, age_s, up)`` at the end of the last step: the count, the seconds since the
+        last edge (>= 0; ``math.inf`` before the first edge: at rest since ever, like the
+        saturated register) and 1 if that edge counted up (0 down, and before any edge)."""
+        pending = self._pending
+        if pending:
+            model, first = self.model, self._steps
+            for i in range(len(pending) - 1, -1, -1):
+                th0, om0, th1, om1 = pending[i]
+                xs = model.crossings(th0, om0, th1, om1, self.step_s)
+                if xs:
+                    s, c = xs[-1]
+                    before = xs[-2][1] if len(xs) > 1 else model.count(th0)
+                    self._up = 1 if c > before else 0
+                    self._edge_at = first + i + s
+                    break
+            self._steps = first + len(pending)
+            self._count = model.count(pending[-1][2])
+            pending.clear()
+        return self._count, (self._steps - self._edge_at) * self.step_s, self._up

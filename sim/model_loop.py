@@ -33,6 +33,7 @@ this module adds only how the Python FPGA model is stepped.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
@@ -51,7 +52,6 @@ from deltaservo.hdl.regmap import (
     BUS_ACCESS_CYCLES,
     DEFAULT_FILTER_CYCLES,
     WRITE_EFFECT_CYCLES,
-    build_register_map,
 )
 from deltaservo.sim import controllers
 from deltaservo.sim.bittrue import BitTrueLoop, LoopContext, LoopHooks, StopAfterStrobes
@@ -59,6 +59,8 @@ from deltaservo.sim.encoder import pin_events
 from deltaservo.sim.experiments import Experiment, ReferenceTrack, reference_track
 from deltaservo.sim.loop import run_float
 from deltaservo.sim.params import RobotParams
+from deltaservo.sim.project import build_of
+from deltaservo.sim.pwm_drive import PwmVoltage
 from deltaservo.sim.results import FAULT_REGISTERS, FpgaFaults, Run
 from deltaservo.sim.skeleton import Schedule
 
@@ -165,9 +167,10 @@ def build_axis_controllers(
 
 
 def default_edge_timing(params: RobotParams) -> EdgeTiming:
-    """The edge timing of the default FPGA build (its clock, FILTER_CYCLES' reset value) at the
-    robot's control rate: what ``mt`` reads on the model backend, and ``export-coeffs`` exports."""
-    rm = build_register_map()
+    """The edge timing of the FPGA build of ``params`` (a project's, sim/project.py; else the
+    library's: its clock, FILTER_CYCLES' reset value) at the robot's control rate: what ``mt``
+    reads on the model backend, and ``export-coeffs`` exports."""
+    rm = build_of(params).register_map(params.timing.control_rate_hz)
     return EdgeTiming(
         rm.clk_hz // params.timing.control_rate_hz,
         min_edge_cycles(DEFAULT_FILTER_CYCLES),
@@ -222,17 +225,21 @@ class HdlModelPort:
     """:class:`FpgaPort` over :class:`deltaservo.hdl.model.ServoCoreModel` (built for ``regmap``'s
     parameters; ``start_pins``: per axis the resting ``(a, b)`` levels after reset)."""
 
-    def __init__(self, regmap, start_pins, sample_rate_hz: float):
+    def __init__(self, regmap, start_pins, sample_rate_hz: float, pwm_frequency_hz: float | None = None):
         from deltaservo.hdl.model import ServoCoreModel  # the FPGA engineer's bit-true model
 
         self.regmap = regmap
+        if pwm_frequency_hz is None and regmap.has_pwm:  # the map's own PWM_TOP_CYCLES (round() inverts)
+            pwm_frequency_hz = regmap.clk_hz / (2 * regmap.definition("PWM_TOP_CYCLES").reset)
+        pwm = {} if pwm_frequency_hz is None else {"pwm_frequency_hz": pwm_frequency_hz}
         self.model = ServoCoreModel(
-            regmap.n_axes, regmap.clk_hz, regmap.output, sample_rate_hz=sample_rate_hz
+            regmap.n_axes, regmap.clk_hz, regmap.output, sample_rate_hz=sample_rate_hz, **pwm
         )
         for axis, (a, b) in enumerate(start_pins):
             self.model.set_encoder(axis, 0, a, b, 0)
         self._dac_ptr = 0
         self._en_ptr = 1  # the (0, 1) reset entry is the loop's starting state
+        self._pwm_acc = None
 
     def read(self, address, cycle):
         return self.model.read(cycle, address)
@@ -258,6 +265,15 @@ class HdlModelPort:
             self._en_ptr += 1
         out.sort(key=lambda e: e[0])
         return out
+
+    def pwm_accumulators(self, cycle):
+        """Per axis the signed high cycles of ``pwm_h`` before ``cycle`` (sim/pwm_drive.py)."""
+        if self._pwm_acc is None:
+            from deltaservo.sim.pwm_drive import PwmAccumulator
+
+            self._pwm_acc = PwmAccumulator(self.model.pwm_loads, self.regmap.n_axes)
+        self.model.flush_pwm(cycle)
+        return self._pwm_acc(cycle)
 
     def first_irq_high_cycle(self, after):
         m = self.model
@@ -305,9 +321,10 @@ def build_loop(
     build at ``clk_hz`` for the control rate)."""
     if reference_source not in ("stream", "stored"):
         raise ModelLoopError(f"reference_source must be 'stream' or 'stored', not {reference_source!r}")
-    if regmap is None:
-        clk = clk_hz if clk_hz is not None else build_register_map().clk_hz
-        regmap = build_register_map(3, clk, "dac", sample_rate_hz=params.timing.control_rate_hz)
+    if regmap is None:  # the project's build (sim/project.py), a plain RobotParams: 3 axes, DAC
+        build = build_of(params)
+        build = dataclasses.replace(build, clk_hz=clk_hz) if clk_hz is not None else build
+        regmap = build.register_map(params.timing.control_rate_hz)
     tb = TimeBase(
         clk_hz=regmap.clk_hz,
         plant_rate_hz=params.timing.plant_rate_hz,
@@ -414,6 +431,7 @@ def run_model_with(
     codes = [0, 0, 0]
     enabled = 1
     u = [0.0, 0.0, 0.0]
+    pwm = None if loop.regmap.has_dac else PwmVoltage(tb.cycles_per_plant_step)  # sim/pwm_drive.py
     results = []
     gen = pending = None
     queued = []  # strobes whose interrupt waits for the running one
@@ -430,6 +448,8 @@ def run_model_with(
                 else:
                     enabled = int(value)
             u = [command_to_volts(c) for c in codes] if enabled else [0.0, 0.0, 0.0]
+        if pwm is not None:  # a PWM-only build: the bridge's mean voltage over the step before
+            u = pwm.volts(fpga.pwm_accumulators(t_n), enabled)
         for j, edges in enumerate(boundary(n, u, enabled)):
             if edges:
                 pins(j, pin_events(edges))

@@ -26,6 +26,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from deltaservo.sim.runner import add_velocity_argument
 
     parser.add_argument("--config", metavar="FILE", help="robot parameters (TOML, see docs/robot.md)")
+    from deltaservo.sim.project import add_project_option
+
+    add_project_option(parser)
     parser.add_argument(
         "--controller",
         choices=["mdds", "pid", "all"],
@@ -49,15 +52,15 @@ def _estimator(args, params):
     """The bit-true estimator of ``--velocity`` on the default FPGA build, and its export set."""
     from deltaservo.dsp import coeffs
     from deltaservo.dsp.measure import fixed_estimator
-    from deltaservo.hdl.regmap import build_register_map
     from deltaservo.sim.controllers import DEFAULT_ESTIMATOR
     from deltaservo.sim.model_loop import default_edge_timing
+    from deltaservo.sim.project import build_of
     from deltaservo.sim.runner import check_velocity
 
     velocity = getattr(args, "velocity", None) or DEFAULT_ESTIMATOR
     check_velocity(velocity, "model")
     est = fixed_estimator(velocity, timing=default_edge_timing(params))
-    clk_hz = build_register_map().clk_hz
+    clk_hz = build_of(params).clk_hz  # the project's build (sim/project.py)
     return velocity, est, coeffs.estimator_set(est, clk_hz, params.control_period_s, params.counts_per_rad)
 
 
@@ -96,6 +99,7 @@ def render_files(args, params) -> tuple[dict[str, str], str]:
     from deltaservo.dsp import cheader, coeffs
     from deltaservo.hdl import export
     from deltaservo.hdl.regmap import build_register_map
+    from deltaservo.sim.project import register_exports
 
     if args.c1 is not None:
         require_number("--c1", args.c1, 0, params.timing.control_rate_hz, lo_open=True, hi_open=True)
@@ -112,18 +116,33 @@ def render_files(args, params) -> tuple[dict[str, str], str]:
             "deltaservo_coeffs.json": cheader.json_text(sets, est_set),
             "regmap.json": export.json_map(rm),
         }
+    files.update(register_exports(params, args.format))  # the project's build: hdl generate's header
     return files, coeffs.report(sets)
+
+
+def _print_design(args, params) -> None:
+    """The project and the exported laws' design constants (``--c1`` in force), as experiment shows."""
+    import dataclasses
+
+    from deltaservo.sim import report
+
+    if args.c1 is not None:
+        params = dataclasses.replace(params, design=dataclasses.replace(params.design, c1_1_s=args.c1))
+    names = [LAWS[n][1] for n in (list(LAWS) if args.controller == "all" else [args.controller])]
+    velocity = getattr(args, "velocity", None)
+    print(report.format_design(params, report.design_record(params, names, "step", velocity)))
 
 
 def run(args) -> int:
     from pathlib import Path
 
     from deltaservo.common import StagedOutput, check_output_folder, write_text_atomic
-    from deltaservo.sim.params import RobotParams, load_params
+    from deltaservo.sim.project import project_from_args
 
-    params = load_params(args.config) if args.config else RobotParams()
+    params = project_from_args(args)  # --project or --config (sim/project.py)
     check_output_folder(args.out)
     files, report = render_files(args, params)
+    _print_design(args, params)
     out = Path(args.out)
     with StagedOutput(out, list(files)) as stage:
         for name, text in files.items():

@@ -80,21 +80,33 @@ class CosimJobError(ValueError):
 
 
 # --- set-up: the model backend's (deltaservo.sim.model_loop.build_loop) -----------------------
-def _experiment(name: str, duration_s: float | None):
-    from deltaservo.sim.experiments import EXPERIMENTS
+def _experiment(name, duration_s: float | None, spec: dict | None = None, params=None):
+    """The job's experiment: ``name`` an :class:`~deltaservo.sim.experiments.Experiment` or a
+    registry name, rebuilt with the job's ``spec`` (:func:`~deltaservo.sim.experiments.to_spec`:
+    a CSV path, a pick-place cycle time) for ``params``; shortened to ``duration_s``."""
+    from deltaservo.sim.experiments import EXPERIMENTS, Experiment, from_spec
 
-    if name not in EXPERIMENTS:
+    if isinstance(name, Experiment):
+        exp = name
+    elif name not in EXPERIMENTS:
         raise CosimJobError(f"unknown experiment {name!r}; choose from {', '.join(EXPERIMENTS)}")
-    exp = EXPERIMENTS[name]
+    else:
+        exp = from_spec(name, spec, params) if spec else EXPERIMENTS[name]
     if duration_s is not None:
         require_number("duration_s", duration_s, 0, lo_open=True, error=CosimJobError)
         exp = dataclasses.replace(exp, duration_s=float(duration_s))
     return exp
 
 
-def _params(config: str | None):
+def _params(config: str | dict | None):
+    """The robot of a job's ``config``: a robot file, a project's values (``sim.project.as_tables``,
+    what :func:`run_cosim` sends for a ``project``) or None (the defaults)."""
     from deltaservo.sim.params import RobotParams, load_params
 
+    if isinstance(config, dict):
+        from deltaservo.sim.project import project_from_data
+
+        return project_from_data(config)
     return load_params(config) if config else RobotParams()
 
 
@@ -127,10 +139,11 @@ def loop_setup(job: dict):
     extra = {int(k): v for k, v in (job.get("isr_extra_dsp_cycles") or {}).items()}  # JSON keys are str
     if "velocity" not in job:
         raise CosimJobError("the job names no velocity estimator (its 'velocity' key)")
+    params = _params(job.get("config"))
     return model_loop.build_loop(
-        _experiment(job["experiment"], job.get("duration_s")),
+        _experiment(job["experiment"], job.get("duration_s"), job.get("reference"), params),
         job["controller"],
-        _params(job.get("config")),
+        params,
         estimator=_estimator(job["velocity"]),
         regmap=regmap,
         filter_cycles=job.get("filter_cycles", 3),
@@ -219,19 +232,27 @@ async def closed_loop(dut, job: dict, hooks=None, testbench_cls=None) -> dict:
     ctx = LoopContext(loop, tbase, tb=tb, bus=bus, adapter=adapter)
     wall_loop0 = time.perf_counter()
 
+    from deltaservo.sim.pwm_drive import PwmVoltage
+
+    pwm = None if rm.has_dac else PwmVoltage(tbase.cycles_per_plant_step)
+
     async def plant_task():
         last_ldac = tb.dac_stats()["ldac_count"] if rm.has_dac else 0
         for n in range(loop.n_boundaries):
             await tb.wait_cycle(tbase.boundary_cycle(n))
             hooks.on_boundary(n, ctx)
             en = tb.drive_enable()
-            if en:
+            if pwm is not None:  # a PWM-only build: the bridge's mean voltage (sim/pwm_drive.py)
+                u = pwm.volts(tb.pwm_accumulators(), en)
+            elif en:
                 u = [command_to_volts(c) if c is not None else 0.0 for c in tb.dac_commands()]
             else:
                 u = [0.0] * n_ax
             for j, edges in enumerate(loop.boundary(n, u, en)):
                 adapter.add(j, edges)
-            if n % per == 1:  # LDAC records are updated on the edge ending its cycle: read later
+            if (
+                rm.has_dac and n % per == 1
+            ):  # LDAC records are updated on the edge ending its cycle: read later
                 st = tb.dac_stats()
                 if st["ldac_count"] != last_ldac:
                     loop.note_ldac(st["ldac_cycle"])
@@ -350,12 +371,13 @@ if _cocotb is not None:
 
 # --- host side ----------------------------------------------------------------------------------
 def run_cosim(
-    experiment: str,
+    experiment,
     controller: str,
     *,
     simulator: str = "icarus",
     duration_s: float | None = None,
     config: str | None = None,
+    project=None,
     out_dir=None,
     waves: bool = False,
     fault: dict | None = None,
@@ -365,7 +387,9 @@ def run_cosim(
     estimator: str = DEFAULT_ESTIMATOR,
     **loop_options,
 ):
-    """Run ``experiment`` with ``controller`` in co-simulation and return its
+    """Run ``experiment`` (a registry name or an :class:`~deltaservo.sim.experiments.Experiment`,
+    e.g. a CSV path or a pick-place cycle time, carried in the job as its ``"reference"`` spec)
+    with ``controller`` in co-simulation and return its
     :class:`~deltaservo.sim.experiments.Run` (``backend="cosim"``).
 
     ``estimator``: every axis's bit-true velocity estimator (a name of
@@ -379,7 +403,8 @@ def run_cosim(
     twice a second from a helper thread with the simulated seconds done (polled from the test
     body's :data:`PROGRESS_FILE`); ``pgo=False`` builds Verilator without profile-guided
     optimisation (``BuildConfig.pgo``: a shorter build for short runs, such as the tests'; Icarus
-    ignores it and keeps its one build); ``loop_options``: ``apply_delay_cycles``,
+    ignores it and keeps its one build); ``project``: a :class:`~deltaservo.sim.project.Project`
+    (robot, FPGA build, design) used instead of ``config``; ``loop_options``: ``apply_delay_cycles``,
     ``watchdog_strobes``, ``filter_cycles``, ``reference_source``, ``isr_extra_dsp_cycles`` (as in
     ``run_model_with``).
     """
@@ -387,6 +412,8 @@ def run_cosim(
 
     from deltaservo.sim import controllers as ctl
     from deltaservo.sim.cosim.build import BuildConfig, build
+    from deltaservo.sim.experiments import to_spec
+    from deltaservo.sim.project import as_tables, build_of, check_closed_loop_build
 
     exp = _experiment(experiment, duration_s)
     _estimator(estimator)
@@ -402,10 +429,14 @@ def run_cosim(
     for key in loop_options:
         if key not in known:
             raise CosimJobError(f"unknown loop option {key!r}; choose from {', '.join(sorted(known))}")
-    params = _params(config)
+    params = project if project is not None else _params(config)
+    fpga = build_of(params)  # a project's build (sim/project.py); a robot file: 3 axes, DAC
+    check_closed_loop_build(fpga)
     cfg = BuildConfig(
-        n_axes=3,
-        output="dac",
+        n_axes=fpga.axes,
+        clk_hz=fpga.clk_hz,
+        output=fpga.output,
+        pwm_frequency_hz=fpga.pwm_hz,
         sample_rate_hz=float(params.timing.control_rate_hz),
         simulator=simulator,
         waves=waves,
@@ -414,10 +445,15 @@ def run_cosim(
     b = build(cfg, cache_dir)
     folder = Path(out_dir) if out_dir is not None else Path(tempfile.mkdtemp(prefix="deltaservo-cosim-"))
     job = {
-        "experiment": experiment,
+        "experiment": exp.name,
+        "reference": to_spec(exp),
         "controller": controller,
         "duration_s": duration_s,
-        "config": str(Path(config).absolute()) if config else None,
+        "config": as_tables(project)
+        if project is not None
+        else str(Path(config).absolute())
+        if config
+        else None,
         "fault": fault,
         "velocity": estimator,
         **loop_options,
@@ -428,7 +464,7 @@ def run_cosim(
     stop = threading.Event()
     poller = None
     if progress is not None:
-        rate = float(_params(config).timing.control_rate_hz)
+        rate = float(params.timing.control_rate_hz)
 
         def poll():
             last = None

@@ -35,6 +35,7 @@ def run(params, out_dir, config: str | None = None, *, estimator: str = DEFAULT_
     from deltaservo.sim.cosim.closed_loop import run_cosim
     from deltaservo.sim.experiments import EXPERIMENTS
     from deltaservo.sim.model_loop import run_model
+    from deltaservo.sim.project import Project
 
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -43,6 +44,7 @@ def run(params, out_dir, config: str | None = None, *, estimator: str = DEFAULT_
         r = run_cosim(
             "trajectory",
             "mdds",
+            project=params if isinstance(params, Project) else None,  # its build and design
             simulator="verilator",
             duration_s=DEMO_WINDOW_S,
             config=config,
