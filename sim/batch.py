@@ -6,7 +6,7 @@ leading variant axis (numpy arrays of shape (B,)), so that numpy's per-call cost
 ("midpoint-rk4") written on arrays, expression for expression in the same order: +, -, ×, ÷ and
 √ are correctly rounded in both, and numpy's cos and sin agree with the math module's on this
 machine (checked in tests/test_batch.py). The Coulomb law's tanh is computed as
-1 - 2/(exp(2y) + 1), numpy's exp being about three times faster than its tanh (measured in
+1 - 2/(exp(2y) + 1), numpy's exp being faster than its tanh (1.5-2× per element, measured in
 docs/performance.md); it differs from math.tanh by about 1e-16 (absolute). So a batch run is
 the single run up to last-bit differences in the friction torque: the encoder counts of a PID
 run come out the same; the one-step laws (MDDS, TDC), whose quantisation dither amplifies a
