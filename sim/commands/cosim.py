@@ -1,4 +1,5 @@
-"""``deltaservo cosim step|trajectory|trajectory-fast``: an experiment on the generated Verilog (cocotb).
+"""``deltaservo cosim NAME``: an experiment (a paper's, pick-place or a CSV path) on the generated
+Verilog (cocotb).
 
 Results (``<out>/<name>/<controller>_cosim.csv``, ``waves.fst`` + ``waves.gtkw`` with ``--waves``,
 ``logs/`` with ``--keep-logs``) replace the previous ones only when the run succeeded; the
@@ -29,13 +30,15 @@ HELP = (
 
 def add_arguments(parser):
     from deltaservo.sim.experiments import EXPERIMENTS
-    from deltaservo.sim.runner import add_velocity_argument
+    from deltaservo.sim.runner import add_reference_arguments, add_velocity_argument
 
     parser.add_argument(
         "name",
         choices=list(EXPERIMENTS),
-        help="step (Experiment 1), trajectory (Experiment 2) or trajectory-fast (its 4 Hz stress case)",
+        help="step (Experiment 1), trajectory (Experiment 2), trajectory-fast (its 4 Hz stress case), "
+        "pick-place (the Adept cycle) or path (a reference from --path FILE.csv); docs/paths.md",
     )
+    add_reference_arguments(parser)
     parser.add_argument("--controller", default="mdds", help="one controller (default: %(default)s)")
     add_velocity_argument(parser, 'in the CSV as "velocity"')
     parser.add_argument(
@@ -98,18 +101,19 @@ def estimate_wall_s(duration_s: float, simulator: str, clk_hz: int | None = None
 
 
 def _validate(args, params):
-    """Every option checked before any work: returns the simulated duration in seconds."""
+    """Every option checked before any work: returns the experiment (with its --path or
+    --cycle-s) and the simulated duration in seconds."""
     from deltaservo.common import require_number
-    from deltaservo.sim.experiments import EXPERIMENTS
+    from deltaservo.sim.experiments import resolve
     from deltaservo.sim.runner import check_experiment
 
+    exp = resolve(args.name, params, path=args.path, cycle_s=args.cycle_s)
     # the same time base, laws and estimators as the model backend
-    check_experiment(args.name, [args.controller], params, "model", estimator=args.velocity)
-    exp = EXPERIMENTS[args.name]
+    check_experiment(args.name, [args.controller], params, "model", estimator=args.velocity, experiment=exp)
     if args.duration is None:
-        return exp.duration_s
+        return exp, exp.duration_s
     h = params.control_period_s
-    return require_number("--duration", args.duration, h, exp.duration_s)
+    return exp, require_number("--duration", args.duration, h, exp.duration_s)
 
 
 def _waves_options(args, duration_s: float):
@@ -145,7 +149,7 @@ def run(args) -> int:
     from deltaservo.sim.project import project_from_args
 
     params = project_from_args(args)  # --project or --config (sim/project.py)
-    duration_s = _validate(args, params)
+    exp, duration_s = _validate(args, params)
     waves = _waves_options(args, duration_s)
     out = pathlib.Path(args.out) / args.name
     check_output_folder(out)
@@ -157,11 +161,7 @@ def run(args) -> int:
         *INTERNAL_FILES,
     ]  # internal files: left by older versions
     work = run_dir(f"{args.name}-{args.controller}")
-    print(
-        report.format_design(
-            params, report.design_record(params, [args.controller], args.name, args.velocity)
-        )
-    )
+    print(report.format_design(params, report.design_record(params, [args.controller], exp, args.velocity)))
     print(
         f"co-simulating {args.name}/{args.controller} (velocity {args.velocity}) on {args.sim}: "
         f"{duration_s:g} s simulated, estimated "
@@ -180,7 +180,7 @@ def run(args) -> int:
             bar.update(round(done_s * 1000) - bar.n)
 
     try:
-        status = _run_staged(args, params, out, owns, work, progress, lambda: bar, waves)
+        status = _run_staged(args, params, exp, out, owns, work, progress, lambda: bar, waves)
     except _CosimFailed:
         raise  # the run folder stays: the message names its log
     except BaseException:
@@ -191,7 +191,7 @@ def run(args) -> int:
     return status
 
 
-def _run_staged(args, params, out, owns, work, progress, bar, waves):
+def _run_staged(args, params, exp, out, owns, work, progress, bar, waves):
     import shutil
 
     from deltaservo.common import StagedOutput
@@ -203,7 +203,7 @@ def _run_staged(args, params, out, owns, work, progress, bar, waves):
     with StagedOutput(out, owns, label=str(out)) as stage:
         try:
             r = run_cosim(
-                args.name,
+                exp,
                 args.controller,
                 simulator=args.sim,
                 duration_s=args.duration,
@@ -229,8 +229,14 @@ def _run_staged(args, params, out, owns, work, progress, bar, waves):
                 if (work / name).is_file():
                     shutil.copy2(work / name, stage / "logs" / name)
         try:
-            print(report.format_table([report.summarize(r, params)]))
+            summary = report.summarize(r, params)
+            print(report.format_table([summary]))
             print(f"(metrics over the simulated window, {r.t_s.size * params.control_period_s:g} s)")
+            if exp.kind == "pick-place":
+                from deltaservo.sim.experiments import extra_metrics
+                from deltaservo.sim.pick_place import format_points
+
+                print(format_points([summary | extra_metrics(exp, r, params)]))
         except ValueError:  # a window too short for the experiment's metrics (e.g. before the step)
             print(f"(no metrics for a {r.t_s.size}-sample window)")
         rate = m.cosim.loop_cycles / m.cosim.loop_wall_s if m.cosim.loop_wall_s else 0.0
@@ -246,10 +252,8 @@ def _run_staged(args, params, out, owns, work, progress, bar, waves):
 
             import numpy as np
 
-            from deltaservo.sim.experiments import EXPERIMENTS
             from deltaservo.sim.model_loop import run_model
 
-            exp = EXPERIMENTS[args.name]
             if args.duration:
                 exp = dataclasses.replace(exp, duration_s=args.duration)
             mod = run_model(exp, args.controller, params, estimator=args.velocity)
