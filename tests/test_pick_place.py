@@ -78,7 +78,9 @@ def test_the_default_cycle_needs_about_half_the_drives_command_limit():
 
 
 def test_mdds_on_float_reaches_both_points_within_0_1_mm_and_settles_in_the_dwell():
-    run = run_float(EXP, "mdds", PARAMS)
+    # backdiff, the paper's law: mtdiff's design rests anywhere inside its ±3-count rest band
+    # (sim/controllers.py REST_BAND_COUNTS), 0.013 mm at the end of a dwell
+    run = run_float(EXP, "mdds", PARAMS, estimator="backdiff")
     assert np.abs(run.u_v).max() < PARAMS.drive.command_limit_v  # followed without saturating
     figures = extra_metrics(EXP, run, PARAMS)["pick_place"]
     assert [p["point"] for p in figures["points"]] == ["place", "pick"]

@@ -69,7 +69,7 @@ def scale_laws(laws: Sequence[Any], factors: Sequence[tuple[str, float]]) -> lis
 def _evaluate(exp, controller: str, robot, estimator: str, factors) -> tuple[float, float] | None:
     """(worst-joint RMS error mrad, TV(u) summed V) of one nominal run, None if refused/failed."""
     from deltaservo.sim import controllers, report
-    from deltaservo.sim.loop import float_control
+    from deltaservo.sim.loop import run_laws
     from deltaservo.sim.results import FloatMeta
     from deltaservo.sim.skeleton import FloatBackend, Schedule
 
@@ -80,7 +80,7 @@ def _evaluate(exp, controller: str, robot, estimator: str, factors) -> tuple[flo
         )
         backend = FloatBackend(s.plant, robot.timing.plant_steps_per_control, 0, s.encoder_counts)
         with np.errstate(all="ignore"):
-            log = backend.run(s.n_samples, float_control(laws, s.ref, robot.counts_per_rad))
+            log = run_laws(backend, laws, s)  # mt/mtdiff read the edge timing (sim/loop.py)
         meta = FloatMeta(robot.timing.plant_rate_hz, robot.timing.control_rate_hz, 0)
         run = s.run(controller, "float", log.counts, log.u_v, meta)
         if not np.all(np.isfinite(run.theta_rad)):
