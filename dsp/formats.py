@@ -37,6 +37,7 @@ __all__ = [
     "MT_RATE",
     "MT_VELOCITY",
     "MT_POSITION",
+    "MT_LINE_OFFSET",
     "POS_ERROR",
     "COUNTS_ACC",
     "PU_ACC",
@@ -85,6 +86,8 @@ MT_RATE = SQ(2, 30)
 MT_VELOCITY = SQ(16, 16)
 #: ``mt`` position: the count plus the interpolated offset inside it; wraps with POSITION
 MT_POSITION = SQ(32, 16)
+#: mtdiff: a learned x4 line offset (one per quadrature class), counts, bounded ±3/8 count
+MT_LINE_OFFSET = SQ(2, 16)
 #: wrap-safe position error θd - θ, counts (wraps by design, like the counter)
 POS_ERROR = SQ(32, 24)
 #: every other counts-domain signal (int64): 8 bits of headroom over the 32-bit counter
@@ -140,6 +143,7 @@ FORMATS: tuple[SignalFormat, ...] = (
     SignalFormat("mt.rate", MT_RATE, "counts/clock", "mt: ΔX/ΔT, clamped to 1/min_edge"),
     SignalFormat("mt.velocity", MT_VELOCITY, "counts/sample", "mt velocity: rate·Ts (saturated)"),
     SignalFormat("mt.position", MT_POSITION, "counts", "mt position: count + offset in it (wraps)"),
+    SignalFormat("mtdiff.line_offset", MT_LINE_OFFSET, "counts", "mtdiff: learned x4 line offset (±3/8)"),
     SignalFormat("e1", POS_ERROR, "counts", "wrap-safe θd - θ (MDDS x1, PID e)"),
     SignalFormat(
         "e2, s, sliding, f, B, x2*", COUNTS_ACC, "counts or counts/sample", "MDDS counts-domain terms; PID Δe"

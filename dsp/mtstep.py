@@ -1,4 +1,5 @@
-"""The plain (uninstrumented) bit-true steps of ``mt`` and ``mtdiff`` as generated source.
+"""The plain (uninstrumented) bit-true steps of ``mt`` (:func:`step_source`) and ``mtdiff``
+(:func:`diff_source`, with its line calibration) as generated source.
 
 :class:`~.mt.QMT` and :class:`~.mtdiff.QMTDiff` run this source when no instrument or cycle
 counter is attached, and :mod:`deltaservo.dsp.cgen` translates the same text to the firmware's
@@ -22,7 +23,7 @@ from typing import Any
 
 from deltaservo.dsp import formats as F
 
-__all__ = ["step_source", "compile_plain_step"]
+__all__ = ["step_source", "diff_source", "compile_plain_step", "CAL_SHIFT", "CAL_BOUND", "CAL_GATE"]
 
 _AGE_SAT = (1 << 32) - 1
 _ONE = 1 << F.MT_RATE.frac_bits
@@ -111,6 +112,110 @@ def step_source(
     else:
         lines.append("    v = 0")
     lines.append("    return _S(n, a, up, r, seen" + (", pos" if diff else "") + "), _M(pos, v)")
+    return "\n".join(lines) + "\n"
+
+
+#: mtdiff's line calibration: the learning step 2**-CAL_SHIFT of a residual, the bound of each
+#: learned offset (MT_LINE_OFFSET raw, 3/8 count), the largest residual learned from (1/4 count)
+CAL_SHIFT = 4
+CAL_BOUND = 3 << (_OFRAC - 3)
+CAL_GATE = 1 << (_OFRAC - 2)
+
+
+def _pick(c: str) -> str:
+    """The line offset of class ``c`` (0..3) as an expression of the four state words."""
+    return f"o0 if {c} == 0 else (o1 if {c} == 1 else (o2 if {c} == 2 else o3))"
+
+
+def _nudge(c: str, sign: str) -> list[str]:
+    """Lines moving the offset of class ``c`` by ``sign``·de, clamped to ±CAL_BOUND."""
+    b = CAL_BOUND
+    out = []
+    for i in range(4):
+        kw = "if" if i == 0 else ("elif" if i < 3 else "else")
+        out.append(f"        {kw} {c} == {i}:" if i < 3 else "        else:")
+        out.append(f"            o{i} = o{i} {sign} de")
+        out.append(f"            o{i} = {b} if o{i} > {b} else (-{b} if o{i} < -{b} else o{i})")
+    return out
+
+
+def diff_source(
+    sample_period_cycles: int, min_edge_cycles: int, direction_lsb: int, velocity: bool, limit_raw: int
+) -> str:
+    """The ``mtdiff`` step (state: count, age, up, rate, seen, previous position, four line
+    offsets): mt's rules with each last edge's line moved by its class's learned offset, and the
+    velocity the wrapped position difference clamped to ±limit_raw (0 when not ``velocity``).
+    The rules are :mod:`.mtdiff`'s module docstring."""
+    ts, dmin, lsb = sample_period_cycles, min_edge_cycles, direction_lsb
+    one, rf, sh = _ONE, F.MT_RATE.frac_bits, _OSHIFT
+    lines = [
+        "def mt_step(state, counts, age, status, _S=None, _M=None):",
+        "    n_prev, a_prev, up_prev, r, seen, p_prev, o0, o1, o2, o3 = state",
+        f"    n = {_wrap('counts', 32)}",
+        f"    a = age & {_AGE_SAT}",
+        f"    up = (status >> {lsb}) & 1",
+        f"    dn = {_wrap('n - n_prev', 32)}",
+        "    c = (n + 1 - up) & 3",
+        f"    ok = {_pick('c')}",
+        f"    if a < {ts}:",
+        "        if seen or dn:",
+        "            dx = dn",
+        "            cp = c",
+        "            if seen:",
+        f"                dx = {_wrap('dn + up_prev - up', 32)}",
+        "                cp = (n_prev + 1 - up_prev) & 3",
+        f"            d16 = (dx << {_OFRAC}) + ok - ({_pick('cp')})",
+        f"            dt = {ts} - a + a_prev",
+        f"            if dt > {F.MT_INTERVAL.max_raw}:",
+        f"                dt = {F.MT_INTERVAL.max_raw}",
+        "            mag = -d16 if d16 < 0 else d16",
+        f"            if mag * {dmin} >= (dt << {_OFRAC}):",
+        f"                q = {one // dmin}",
+        "            else:",
+        f"                q = (mag << {rf - _OFRAC}) // dt",
+        f"                if q > {one // dmin}:",  # never taken: bounds q for cgen
+        f"                    q = {one // dmin}",
+        "            rn = -q if d16 < 0 else q",
+        f"            if c != cp and a_prev < {ts} and up == up_prev:",
+        f"                e = d16 - ((r * dt) >> {sh})",
+        f"                if e > -{CAL_GATE} and e < {CAL_GATE}:",
+        f"                    de = e >> {CAL_SHIFT}",
+    ]
+    lines += ["            " + x for x in _nudge("c", "-") + _nudge("cp", "+")]
+    lines += [
+        "            r = rn",
+        "        else:",
+        "            r = 0",
+        f"    elif a == {_AGE_SAT}:",
+        "        r = 0",
+        "    else:",
+        "        mag = -r if r < 0 else r",
+        f"        if mag * a > {one}:",
+        f"            q = {one} // a",
+        "            r = -q if r < 0 else q",
+        "    if dn and not seen:",
+        "        seen = 1",
+        f"    ok = {_pick('c')}",
+        "    if seen:",
+        "        c2 = (n + up) & 3",
+        f"        lo = ok if up else ({_pick('c2')})",
+        f"        hi = ({_pick('c2')}) if up else ok",
+        f"        off = ((1 - up) << {_OFRAC}) + ok + ((r * a) >> {sh})",
+        f"        off = lo if off < lo else ({_OMAX} + hi if off > {_OMAX} + hi else off)",
+        "    else:",
+        f"        off = {_HALF}",
+        # a line offset may cross the wrap
+        f"    pos = {_wrap(f'(n << {_OFRAC}) + off', F.MT_POSITION.word_bits)}",
+    ]
+    if velocity:
+        lim = limit_raw
+        lines += [
+            f"    dw = {_wrap('pos - p_prev', F.MT_POSITION.word_bits)}",
+            f"    v = {lim} if dw > {lim} else (-{lim} if dw < -{lim} else dw)",
+        ]
+    else:
+        lines.append("    v = 0")
+    lines.append("    return _S(n, a, up, r, seen, pos, o0, o1, o2, o3), _M(pos, v)")
     return "\n".join(lines) + "\n"
 
 

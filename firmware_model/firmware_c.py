@@ -68,6 +68,7 @@ _ESTIMATORS: dict[type, tuple[str, tuple[tuple[str, Any, int, int], ...]]] = {
             ("rate", F.MT_RATE, 0, 0),
             ("seen", None, 0, 0),
             ("position", F.MT_POSITION, 1 << F.MT_POSITION.frac_bits, 1 << (F.MT_POSITION.frac_bits - 1)),
+            *((f"offset{i}", F.MT_LINE_OFFSET, 0, 0) for i in range(4)),
         ),
     ),
 }

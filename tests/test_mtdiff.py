@@ -63,8 +63,9 @@ def test_mtdiff_velocity_lags_half_a_sample_where_mt_lags_half_a_sample_plus_the
     assert expected_mt > 0.1
     assert lag_mt == pytest.approx(expected_mt, rel=0.2)
     assert abs(lag_md) < 0.02
-    # and the positions are the same (mtdiff reuses mt's)
-    np.testing.assert_array_equal(md[:, 0], mt[:, 0])
+    # and the positions are mt's: on an ideal encoder the line calibration learns only the
+    # residuals' noise (here the clock's quantisation and the motion's acceleration)
+    assert np.max(np.abs(md[:, 0] - mt[:, 0])) < 0.01
 
 
 def test_bit_true_mtdiff_equals_the_float_one_on_the_same_edges_within_its_rounding():
@@ -78,8 +79,10 @@ def test_bit_true_mtdiff_equals_the_float_one_on_the_same_edges_within_its_round
         if k:
             worst = max(worst, abs(m.velocity * V_LSB - fl[k, 1]))
     # each position floors its offset (< 1 LSB of SQ32.16, plus the rate's own floor times the
-    # age, < 1 LSB more): a difference of two is within 4 LSB
-    assert worst <= 4 * V_LSB
+    # age, < 1 LSB more): a difference of two is within 4 LSB; the learned line offsets add
+    # theirs: each update floors residual/16 (< 1 LSB from the float's), and an update moves an
+    # offset by 1/16 of its residual, so the floors add up to < 16 LSB per offset
+    assert worst <= 4 * V_LSB + 2 * 16 * V_LSB
 
 
 def test_bit_true_mtdiff_never_gives_a_speed_beyond_the_decoder_bound_for_any_register_words():
@@ -106,12 +109,16 @@ def test_bit_true_mtdiff_is_wrap_safe_across_the_counter_wrap():
     assert all(x == pytest.approx(2.0, abs=1e-3) for x in v[2:])
 
 
-def test_mtdiff_is_registered_costs_mt_without_its_multiply_plus_its_difference():
+def test_mtdiff_is_registered_costs_mt_without_its_multiply_plus_its_difference_and_calibration():
     assert float_estimator("mtdiff", H, counts_per_rad=CPR).name == "mtdiff"
     est = fixed_estimator("mtdiff", timing=TIMING)
     assert est.registers == ("POSITION", "EDGE_AGE_CYCLES", "ENC_STATUS")
     mt = fixed_estimator("mt", velocity=False, timing=TIMING)
-    extra = sum(C28X_150MHZ.cost(op) * n for op, n in {"load": 2, "store": 2, "sub": 4, "branch": 2}.items())
+    diff = {"load": 2, "store": 2, "sub": 4, "branch": 2}
+    # the line calibration: three indexed offset loads and two stores (address adds), three
+    # class masks, ΔX's offsets, the residual (a multiply), its gates and the clamped updates
+    cal = {"load": 3, "store": 2, "add": 12, "sub": 9, "shift": 8, "mul": 1, "abs": 1, "branch": 5}
+    extra = sum(C28X_150MHZ.cost(op) * n for d in (diff, cal) for op, n in d.items())
     assert est.step_cycles(C28X_150MHZ) == mt.step_cycles(C28X_150MHZ) + extra
 
 
