@@ -64,7 +64,7 @@ from deltaservo.dsp.mt import (
 from deltaservo.dsp.mtstep import CAL_BOUND, CAL_GATE, CAL_SHIFT, compile_plain_step, diff_source
 from deltaservo.dsp.target import CycleCounter, Target
 
-__all__ = ["MTDiff", "MTDiffState", "QMTDiff", "QMTDiffState"]
+__all__ = ["MTDiff", "MTDiffState", "QMTDiff", "QMTDiffState", "CALIBRATION_OPS"]
 
 _HALF = 1 << (F.MT_POSITION.frac_bits - 1)
 _VSHIFT = F.MT_POSITION.frac_bits - F.MT_VELOCITY.frac_bits  # position LSBs -> velocity LSBs
@@ -180,18 +180,19 @@ class QMTDiffState(NamedTuple):
 #: store at the class is an address add and a load or store (the generated C spells it as a
 #: four-way select, the translator having no subscripts). Clamps are MINL/MAXL-like compares
 #: (ALU ops, as mt's offset clamp).
-_EXTRA_OPS = {
-    "load": 2 + 3,  # the previous position (two words); the offsets at c, cp and the count's other line
-    "store": 2 + 2,  # the position; the two updated offsets
-    "add": 3 + 5 + 1 + 1 + 1 + 1,  # three classes; five addresses; ΔX + o_c; update; position; its top
-    "sub": 2 + 1 + 1 + 1 + 4,  # the classes; - o_cp; the residual; update; the two updates' clamps
-    "shift": 3 + 2 + 2 + 1,  # class masks; ΔX and ΔT to .16; rate·ΔT >> 14, de; the position's wrap
+CALIBRATION_OPS = {
+    "load": 3,  # the offsets at c, cp and the count's other line
+    "store": 2,  # the two updated offsets
+    "add": 12,  # three classes; five addresses; ΔX + o_c; the update; the position; its top
+    "sub": 9,  # two classes; - o_cp; the residual; the update; the two updates' clamps
+    "shift": 8,  # class masks; ΔX and ΔT to .16; rate·ΔT >> 14; de; the position's wrap
     "mul": 1,  # rate·ΔT
     "abs": 1,  # |residual|
-    "branch": 3
-    + 1
-    + 1,  # the learning gate (class, fresh edge, direction), the residual gate, lo/hi by direction
+    "branch": 5,  # the learning gate (class, fresh edge, direction), the residual gate, lo/hi
 }
+#: mtdiff's own ops beyond mt's: the previous position (two words) loaded and stored, and the
+#: line calibration
+_EXTRA_OPS = {op: CALIBRATION_OPS.get(op, 0) + {"load": 2, "store": 2}.get(op, 0) for op in CALIBRATION_OPS}
 _DIFF_OPS = {"sub": 4, "branch": 2}  # the 48-bit difference and its clamp (velocity=True)
 
 
@@ -251,7 +252,7 @@ class QMTDiff:
 
     def step_ops(self) -> dict[str, int]:
         """Census of the worst path: mt's (without its velocity multiply), plus the line
-        calibration (:data:`_EXTRA_OPS`) and, with ``velocity``, the 48-bit subtraction (two
+        calibration (:data:`CALIBRATION_OPS`) and, with ``velocity``, the 48-bit subtraction (two
         ops... four with the wrap) and the clamp."""
         ops = dict(self._mt.step_ops())
         extra = dict(_EXTRA_OPS)

@@ -39,20 +39,12 @@ def _wrap(x: str, bits: int) -> str:
     return f"(({x} + {1 << (bits - 1)}) & {(1 << bits) - 1}) - {1 << (bits - 1)}"
 
 
-def step_source(
-    sample_period_cycles: int,
-    min_edge_cycles: int,
-    direction_lsb: int,
-    velocity: bool,
-    diff_limit_raw: int | None = None,
-) -> str:
-    """The step's source. ``diff_limit_raw`` None: ``mt`` (state: count, age, up, rate, seen;
-    velocity = rate·Ts when ``velocity``); an int: ``mtdiff`` (state + the previous position;
-    velocity = the wrapped position difference clamped to ±diff_limit_raw when ``velocity``)."""
+def step_source(sample_period_cycles: int, min_edge_cycles: int, direction_lsb: int, velocity: bool) -> str:
+    """The ``mt`` step's source (state: count, age, up, rate, seen; velocity = rate·Ts when
+    ``velocity``, else 0). ``mtdiff``'s is :func:`diff_source`."""
     ts, dmin, lsb = sample_period_cycles, min_edge_cycles, direction_lsb
     vmin, vmax = F.MT_VELOCITY.min_raw, F.MT_VELOCITY.max_raw
-    diff = diff_limit_raw is not None
-    state = "n_prev, a_prev, up_prev, r, seen" + (", p_prev" if diff else "")
+    state = "n_prev, a_prev, up_prev, r, seen"
     lines = [
         "def mt_step(state, counts, age, status, _S=None, _M=None):",
         f"    {state} = state",
@@ -95,7 +87,7 @@ def step_source(
         f"        off = {_HALF}",
         f"    pos = (n << {_OFRAC}) + off",
     ]
-    if velocity and not diff:
+    if velocity:
         lines += [
             f"    v = (r * {ts}) >> {_VSHIFT}",
             f"    if v > {vmax}:",
@@ -103,15 +95,9 @@ def step_source(
             f"    elif v < {vmin}:",
             f"        v = {vmin}",
         ]
-    elif velocity:
-        lim = diff_limit_raw
-        lines += [
-            f"    dw = {_wrap('pos - p_prev', F.MT_POSITION.word_bits)}",
-            f"    v = {lim} if dw > {lim} else (-{lim} if dw < -{lim} else dw)",
-        ]
     else:
         lines.append("    v = 0")
-    lines.append("    return _S(n, a, up, r, seen" + (", pos" if diff else "") + "), _M(pos, v)")
+    lines.append("    return _S(n, a, up, r, seen), _M(pos, v)")
     return "\n".join(lines) + "\n"
 
 

@@ -22,6 +22,7 @@ from deltaservo.dsp.pid import PidParams
 from deltaservo.firmware_model import firmware_c
 from deltaservo.hdl import export
 from deltaservo.hdl.regmap import build_register_map
+from deltaservo.sim.encoder import EncoderModel, LastEdge
 from deltaservo.sim.sil import SilFirmware, compile_library
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None, reason="needs a host C compiler (cc)")
@@ -56,6 +57,8 @@ def _scenario(name):
         reg = synthesise(lambda t: Y0 + np.where(t < 0.1, 2000.0 * t, 200.0), 0.2)
         words = _words(reg)
         return [(n, AGE_SAT if k >= 150 else a, s) for k, (n, a, s) in enumerate(words)]
+    if name == "imperfect encoder (line calibration)":  # 10°, 5 %: mtdiff learns its line offsets
+        return _imperfect_words(0.5)
     rng = random.Random(name)  # random words over the registers' ranges, extremes often
     out = []
     n = rng.randint(-(2**31), 2**31 - 1)
@@ -70,7 +73,39 @@ def _scenario(name):
     return out
 
 
-SCENARIOS = ["slowing down (low-speed rule)", "reversals", "stop, then a saturated age", "random words"]
+def _imperfect_words(duration_s):
+    """LastEdge's latches (sim/encoder.py) along 2.5-3.5 counts/sample with φ = 10°, δ = 5 %."""
+    cpr, step_s = 63662.0, 1e-4
+    enc = EncoderModel(cpr, 8000, 0, 10.0, 0.05)
+    y = lambda t: (Y0 + 2500.0 * t + 1000.0 * t * t) / cpr  # noqa: E731
+    w = lambda t: (2500.0 + 2000.0 * t) / cpr  # noqa: E731
+    le = LastEdge(enc, y(0.0), step_s)
+    out = []
+    for k in range(round(duration_s * RATE)):
+        for i in range(10):
+            t0, t1 = (10 * k + i) * step_s, (10 * k + i + 1) * step_s
+            le.step(y(t0), w(t0), y(t1), w(t1))
+        n, age_s, up = le.read()
+        out.append((n, AGE_SAT if age_s == float("inf") else min(round(age_s * CLK), AGE_SAT), up << DIR_LSB))
+    return out
+
+
+SCENARIOS = [
+    "slowing down (low-speed rule)",
+    "reversals",
+    "stop, then a saturated age",
+    "random words",
+    "imperfect encoder (line calibration)",
+]
+
+
+def test_the_imperfect_scenario_moves_mtdiffs_line_offsets():
+    est = QMTDiff(TIMING)
+    words = _scenario("imperfect encoder (line calibration)")
+    st = est.initial_state(words[0][0])
+    for w in words:
+        st, _ = est.step(st, *w)
+    assert max(abs(x) for x in st[6:]) > 0.1 * 2**16  # 0.16 count in the encoder model
 
 
 @pytest.fixture(scope="module")
