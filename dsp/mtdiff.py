@@ -61,7 +61,14 @@ from deltaservo.dsp.mt import (
     MTState,
     QMTState,
 )
-from deltaservo.dsp.mtstep import CAL_BOUND, CAL_GATE, CAL_SHIFT, compile_plain_step, diff_source
+from deltaservo.dsp.mtstep import (
+    CAL_BOUND,
+    CAL_GATE,
+    CAL_REL_SHIFT,
+    CAL_SHIFT,
+    compile_plain_step,
+    diff_source,
+)
 from deltaservo.dsp.target import CycleCounter, Target
 
 __all__ = ["MTDiff", "MTDiffState", "QMTDiff", "QMTDiffState", "CALIBRATION_OPS"]
@@ -72,6 +79,7 @@ assert _VSHIFT == 0
 _OFRAC = F.MT_POSITION.frac_bits
 #: the line calibration's constants in counts (the bit-true ones are raw MT_LINE_OFFSET)
 CAL_GAIN = 2.0**-CAL_SHIFT
+CAL_REL = float(1 << CAL_REL_SHIFT)
 CAL_BOUND_COUNTS = CAL_BOUND / (1 << _OFRAC)
 CAL_GATE_COUNTS = CAL_GATE / (1 << _OFRAC)
 
@@ -87,9 +95,9 @@ class MTDiffState(NamedTuple):
 
 @dataclass(frozen=True)
 class MTDiff:
-    """Float ``mtdiff``: :class:`~.mt.MT`'s position, velocity (p_k - p_{k-1})/h_s [rad/s],
-    0 on the first sample; clamped to ±1/min_edge_s counts/s (when min_edge_s > 0). Parameters
-    and inputs as :class:`~.mt.MT`."""
+    """Float ``mtdiff``: :class:`~.mt.MT`'s rules on the calibrated lines (module docstring),
+    velocity (p_k - p_{k-1})/h_s [rad/s], 0 on the first sample; clamped to ±1/min_edge_s
+    counts/s (when min_edge_s > 0). Parameters and inputs as :class:`~.mt.MT`."""
 
     name: ClassVar[str] = "mtdiff"
     inputs: ClassVar[tuple[str, ...]] = MT.inputs
@@ -116,7 +124,9 @@ class MTDiff:
         h = self.h_s
         if a < h:
             if seen or dn:
-                dx, cp = (dn + up_prev - up, (n_prev + 1 - up_prev) & 3) if seen else (dn, c)
+                dx, cp = dn, c
+                if seen and n_prev is not None:  # seen implies a previous count
+                    dx, cp = dn + up_prev - up, (n_prev + 1 - up_prev) & 3
                 d = dx + o[c] - o[cp]
                 dt = h - a + a_prev
                 vn = d / dt
@@ -124,7 +134,7 @@ class MTDiff:
                     vn = math.copysign(1.0 / self.min_edge_s, vn)
                 if c != cp and a_prev < h and up == up_prev:
                     e = d - v * dt
-                    if abs(e) < CAL_GATE_COUNTS:
+                    if abs(e) < CAL_GATE_COUNTS and abs(e) * CAL_REL < abs(dx):
                         de = e * CAL_GAIN
                         o[c] = min(max(o[c] - de, -CAL_BOUND_COUNTS), CAL_BOUND_COUNTS)
                         o[cp] = min(max(o[cp] + de, -CAL_BOUND_COUNTS), CAL_BOUND_COUNTS)
@@ -185,10 +195,10 @@ CALIBRATION_OPS = {
     "store": 2,  # the two updated offsets
     "add": 12,  # three classes; five addresses; ΔX + o_c; the update; the position; its top
     "sub": 9,  # two classes; - o_cp; the residual; the update; the two updates' clamps
-    "shift": 8,  # class masks; ΔX and ΔT to .16; rate·ΔT >> 14; de; the position's wrap
+    "shift": 10,  # class masks; ΔX and ΔT to .16; rate·ΔT >> 14; de; the position's wrap; the relative gate
     "mul": 1,  # rate·ΔT
-    "abs": 1,  # |residual|
-    "branch": 5,  # the learning gate (class, fresh edge, direction), the residual gate, lo/hi
+    "abs": 2,  # |residual|, |ΔX|
+    "branch": 6,  # the learning gate (class, fresh edge, direction), the residual's two gates, lo/hi
 }
 #: mtdiff's own ops beyond mt's: the previous position (two words) loaded and stored, and the
 #: line calibration
@@ -321,7 +331,7 @@ class QMTDiff:
                 rn = -q if d16 < 0 else q
                 if c != cp and a_prev < ts and up == up_prev:
                     e = d16 - ((r * dt) >> _OSHIFT)
-                    if -CAL_GATE < e < CAL_GATE:
+                    if abs(e) < CAL_GATE and abs(e) << CAL_REL_SHIFT < abs(dx) << _OFRAC:
                         de = e >> CAL_SHIFT
                         o[c] = min(max(o[c] - de, -CAL_BOUND), CAL_BOUND)
                         o[cp] = min(max(o[cp] + de, -CAL_BOUND), CAL_BOUND)

@@ -23,7 +23,15 @@ from typing import Any
 
 from deltaservo.dsp import formats as F
 
-__all__ = ["step_source", "diff_source", "compile_plain_step", "CAL_SHIFT", "CAL_BOUND", "CAL_GATE"]
+__all__ = [
+    "step_source",
+    "diff_source",
+    "compile_plain_step",
+    "CAL_SHIFT",
+    "CAL_BOUND",
+    "CAL_GATE",
+    "CAL_REL_SHIFT",
+]
 
 _AGE_SAT = (1 << 32) - 1
 _ONE = 1 << F.MT_RATE.frac_bits
@@ -103,7 +111,10 @@ def step_source(sample_period_cycles: int, min_edge_cycles: int, direction_lsb: 
 
 #: mtdiff's line calibration: the learning step 2**-CAL_SHIFT of a residual, the bound of each
 #: learned offset (MT_LINE_OFFSET raw, 3/8 count), the largest residual learned from (1/4 count)
-CAL_SHIFT = 4
+CAL_SHIFT = 3
+#: ... and learned only from a residual under |ΔX|/2**CAL_REL_SHIFT (the motion's own kicks at a crawl
+#: are larger than the line errors they would teach)
+CAL_REL_SHIFT = 3
 CAL_BOUND = 3 << (_OFRAC - 3)
 CAL_GATE = 1 << (_OFRAC - 2)
 
@@ -164,7 +175,9 @@ def diff_source(
         "            rn = -q if d16 < 0 else q",
         f"            if c != cp and a_prev < {ts} and up == up_prev:",
         f"                e = d16 - ((r * dt) >> {sh})",
-        f"                if e > -{CAL_GATE} and e < {CAL_GATE}:",
+        "                me = -e if e < 0 else e",
+        "                mx = -dx if dx < 0 else dx",
+        f"                if me < {CAL_GATE} and (me << {CAL_REL_SHIFT}) < (mx << {_OFRAC}):",
         f"                    de = e >> {CAL_SHIFT}",
     ]
     lines += ["            " + x for x in _nudge("c", "-") + _nudge("cp", "+")]

@@ -117,7 +117,7 @@ def test_mtdiff_is_registered_costs_mt_without_its_multiply_plus_its_difference_
     diff = {"load": 2, "store": 2, "sub": 4, "branch": 2}
     # the line calibration: three indexed offset loads and two stores (address adds), three
     # class masks, ΔX's offsets, the residual (a multiply), its gates and the clamped updates
-    cal = {"load": 3, "store": 2, "add": 12, "sub": 9, "shift": 8, "mul": 1, "abs": 1, "branch": 5}
+    cal = {"load": 3, "store": 2, "add": 12, "sub": 9, "shift": 10, "mul": 1, "abs": 2, "branch": 6}
     extra = sum(C28X_150MHZ.cost(op) * n for d in (diff, cal) for op, n in d.items())
     assert est.step_cycles(C28X_150MHZ) == mt.step_cycles(C28X_150MHZ) + extra
 

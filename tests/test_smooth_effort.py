@@ -214,14 +214,14 @@ def test_isr_with_mtdiff_meets_its_deadlines_and_exceeds_1000_c28x_cycles_only_b
 ):
     """Issue 12 asks <= 1000 cycles for the whole ISR; the rest band's dead zones (census: 2 loads,
     6 branches, 2 subs per axis) and mtdiff's line calibration (dsp/mtdiff.py CALIBRATION_OPS,
-    61 cycles per axis) are what may go beyond it (docs/experiments.md)."""
+    69 cycles per axis) are what may go beyond it (docs/experiments.md)."""
     from deltaservo.dsp.mtdiff import CALIBRATION_OPS
 
     band, plain = _band_law()
     extra = 3 * (band.step_cycles(C28X_150MHZ) - plain.step_cycles(C28X_150MHZ))
     assert extra == 3 * (2 * 1 + 6 * 4 + 2 * 1)
     cal = 3 * C28X_150MHZ.cycles(CALIBRATION_OPS)
-    assert cal == 3 * 61
+    assert cal == 3 * 69
     assert max(exp2["mdds"].meta.dsp_cycles.tolist()) <= 1000 + extra + cal
     assert exp2["mdds"].meta.missed_deadlines == []
 
