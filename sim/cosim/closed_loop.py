@@ -80,12 +80,18 @@ class CosimJobError(ValueError):
 
 
 # --- set-up: the model backend's (deltaservo.sim.model_loop.build_loop) -----------------------
-def _experiment(name: str, duration_s: float | None):
-    from deltaservo.sim.experiments import EXPERIMENTS
+def _experiment(name, duration_s: float | None, spec: dict | None = None, params=None):
+    """The job's experiment: ``name`` an :class:`~deltaservo.sim.experiments.Experiment` or a
+    registry name, rebuilt with the job's ``spec`` (:func:`~deltaservo.sim.experiments.to_spec`:
+    a CSV path, a pick-place cycle time) for ``params``; shortened to ``duration_s``."""
+    from deltaservo.sim.experiments import EXPERIMENTS, Experiment, from_spec
 
-    if name not in EXPERIMENTS:
+    if isinstance(name, Experiment):
+        exp = name
+    elif name not in EXPERIMENTS:
         raise CosimJobError(f"unknown experiment {name!r}; choose from {', '.join(EXPERIMENTS)}")
-    exp = EXPERIMENTS[name]
+    else:
+        exp = from_spec(name, spec, params) if spec else EXPERIMENTS[name]
     if duration_s is not None:
         require_number("duration_s", duration_s, 0, lo_open=True, error=CosimJobError)
         exp = dataclasses.replace(exp, duration_s=float(duration_s))
@@ -133,10 +139,11 @@ def loop_setup(job: dict):
     extra = {int(k): v for k, v in (job.get("isr_extra_dsp_cycles") or {}).items()}  # JSON keys are str
     if "velocity" not in job:
         raise CosimJobError("the job names no velocity estimator (its 'velocity' key)")
+    params = _params(job.get("config"))
     return model_loop.build_loop(
-        _experiment(job["experiment"], job.get("duration_s")),
+        _experiment(job["experiment"], job.get("duration_s"), job.get("reference"), params),
         job["controller"],
-        _params(job.get("config")),
+        params,
         estimator=_estimator(job["velocity"]),
         regmap=regmap,
         filter_cycles=job.get("filter_cycles", 3),
@@ -364,7 +371,7 @@ if _cocotb is not None:
 
 # --- host side ----------------------------------------------------------------------------------
 def run_cosim(
-    experiment: str,
+    experiment,
     controller: str,
     *,
     simulator: str = "icarus",
@@ -372,7 +379,7 @@ def run_cosim(
     config: str | None = None,
     project=None,
     out_dir=None,
-    waves: bool = False,
+    waves=False,
     fault: dict | None = None,
     cache_dir=None,
     progress=None,
@@ -380,7 +387,9 @@ def run_cosim(
     estimator: str = DEFAULT_ESTIMATOR,
     **loop_options,
 ):
-    """Run ``experiment`` with ``controller`` in co-simulation and return its
+    """Run ``experiment`` (a registry name or an :class:`~deltaservo.sim.experiments.Experiment`,
+    e.g. a CSV path or a pick-place cycle time, carried in the job as its ``"reference"`` spec)
+    with ``controller`` in co-simulation and return its
     :class:`~deltaservo.sim.experiments.Run` (``backend="cosim"``).
 
     ``estimator``: every axis's bit-true velocity estimator (a name of
@@ -389,7 +398,9 @@ def run_cosim(
     which one it ran (checked here).
 
     ``duration_s`` shortens the experiment; ``config`` a robot TOML; ``out_dir`` the test folder
-    (default: a fresh temporary one); ``waves`` writes ``waves.fst`` there; ``fault`` a fault
+    (default: a fresh temporary one); ``waves`` (True, or a
+    :class:`~deltaservo.sim.cosim.waves.WavesOptions`: scope and time window, checked against the
+    run) writes ``waves.fst`` and its GTKWave save file ``waves.gtkw`` there; ``fault`` a fault
     scenario of :mod:`deltaservo.sim.cosim.faults`; ``progress(done_s, total_s)`` is called about
     twice a second from a helper thread with the simulated seconds done (polled from the test
     body's :data:`PROGRESS_FILE`); ``pgo=False`` builds Verilator without profile-guided
@@ -403,6 +414,7 @@ def run_cosim(
 
     from deltaservo.sim import controllers as ctl
     from deltaservo.sim.cosim.build import BuildConfig, build
+    from deltaservo.sim.experiments import to_spec
     from deltaservo.sim.project import as_tables, build_of, check_closed_loop_build
 
     exp = _experiment(experiment, duration_s)
@@ -419,6 +431,13 @@ def run_cosim(
     for key in loop_options:
         if key not in known:
             raise CosimJobError(f"unknown loop option {key!r}; choose from {', '.join(sorted(known))}")
+    from deltaservo.sim.cosim import waves as wv
+
+    waves_opts = waves if isinstance(waves, wv.WavesOptions) else (wv.WavesOptions() if waves else None)
+    if waves_opts is not None:
+        waves_opts.check_window(exp.duration_s)  # ValueError before any build
+        if waves_opts.file.endswith(".vcd") and simulator != "icarus":
+            raise CosimJobError("VCD waves (a file ending in .vcd) need simulator='icarus'")
     params = project if project is not None else _params(config)
     fpga = build_of(params)  # a project's build (sim/project.py); a robot file: 3 axes, DAC
     check_closed_loop_build(fpga)
@@ -429,13 +448,14 @@ def run_cosim(
         pwm_frequency_hz=fpga.pwm_hz,
         sample_rate_hz=float(params.timing.control_rate_hz),
         simulator=simulator,
-        waves=waves,
+        waves=waves_opts is not None,
         pgo=pgo or simulator != "verilator",
     )
     b = build(cfg, cache_dir)
     folder = Path(out_dir) if out_dir is not None else Path(tempfile.mkdtemp(prefix="deltaservo-cosim-"))
     job = {
-        "experiment": experiment,
+        "experiment": exp.name,
+        "reference": to_spec(exp),
         "controller": controller,
         "duration_s": duration_s,
         "config": as_tables(project)
@@ -470,7 +490,8 @@ def run_cosim(
             "deltaservo.sim.cosim.closed_loop",
             folder,
             job,
-            waves_path=folder / "waves.fst" if waves else None,
+            waves_path=folder / waves_opts.file if waves_opts is not None else None,
+            waves_options=waves_opts,
         )
     finally:
         stop.set()
@@ -481,6 +502,14 @@ def run_cosim(
         if p is not None:
             progress(p[0] / rate, p[1] / rate)
     wall = time.perf_counter() - t_wall
+    if waves_opts is not None:
+        wv.write_gtkw(
+            folder / wv.GTKW_FILE,
+            folder / waves_opts.file,
+            b.regmap,
+            list(b.waves_instances),
+            waves_opts.scope,
+        )
     if res.get("velocity") != [estimator]:
         raise CosimJobError(
             f"the co-simulation ran the estimator {res.get('velocity')!r}, not the job's {estimator!r}"
