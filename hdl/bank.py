@@ -12,6 +12,9 @@ W1C     ``name: Out(width)`` sticky bits; ``name_set: In(width)`` sets bits (set
         clear in the same clock). ``BUS_ERROR`` bits are also set by the bank itself.
 ======  =====================================================================================
 
+Lockable RW registers (``Register.lockable``) add a ``lock: In(1)`` port: while it is 1 in the
+request clock, a write to one of them is ignored and sets ``BUS_ERROR.ro_write``.
+
 Bus timing (all in ``sync`` clocks; one wait state): a request (``cyc & stb``) in clock *n* is
 acknowledged in clock *n + 2* (:data:`BUS_ACCESS_CYCLES` = 3 clocks per access, the next request may
 start in *n + 3*); ``dat_r`` comes from a register and holds the word as it was in clock *n*. The
@@ -108,6 +111,8 @@ class RegisterBank(wiring.Component):
         self.lookahead = tuple(lookahead)
         n = regmap.n_axes
         members = {"bus": In(wishbone_signature(regmap.addr_width))}
+        if any(r.lockable for r in regmap.definitions()):
+            members["lock"] = In(1)
         for reg in regmap.definitions():
             name = port_name(reg.name)
             if reg.access is Access.RO:
@@ -191,10 +196,14 @@ class RegisterBank(wiring.Component):
         for placed in rm.registers:
             if placed.register.access is not Access.RO:
                 h = hit[placed.address] = Signal(name=f"{placed.label.lower()}_whit")
-                m.d.sync += h.eq(wr & decoded(placed.address))
+                open_ = ~self.lock if placed.register.lockable else 1
+                m.d.sync += h.eq(wr & decoded(placed.address) & open_)
         err = {"unmapped_read": Signal(), "unmapped_write": Signal(), "ro_write": Signal()}
         is_mapped = in_set("adr_mapped", [p.address for p in rm.registers])
         is_ro = in_set("adr_ro", [p.address for p in rm.registers if p.register.access is Access.RO])
+        locked = [p.address for p in rm.registers if p.register.lockable]
+        if locked:
+            is_ro = is_ro | (in_set("adr_lockable", locked) & self.lock)
         m.d.sync += [
             err["ro_write"].eq(wr & is_ro),
             err["unmapped_write"].eq(wr & ~is_mapped),

@@ -60,6 +60,11 @@ class CommandPath(wiring.Component):
         Pulse: staged <= all shadows (the values before this cycle's write; a write in the
         same cycle as ``commit`` belongs to the next commit). A second commit before the
         apply point replaces the staged set (last commit wins).
+    zero : In(1)
+        1 (the safe state): ``active`` is loaded with 0 on the edge ending the cycle, so it is 0
+        from the next cycle on and stays 0 until a set is applied with ``zero`` = 0 (an apply
+        while ``zero`` is 1 still pulses ``applied`` and records ``applied_seq``, but its set is
+        dropped): nothing returns by itself after the safe state ends.
     seq : In(32)
         Strobe sequence number from :class:`~deltaservo.hdl.timebase.SampleTimebase`.
     phase_cycles : In(32)
@@ -109,6 +114,7 @@ class CommandPath(wiring.Component):
             "wr_axis": In(range(n_axes)),
             "wr_data": In(signed(16)),
             "commit": In(1),
+            "zero": In(1),
             "seq": In(32),
             "phase_cycles": In(32),
             "apply_delay_cycles": In(32),
@@ -180,6 +186,8 @@ class CommandPath(wiring.Component):
                 self.applied_seq.eq(self.seq),
                 self.commit_pending.eq(0),
             ]
+        with m.If(self.zero):
+            m.d.sync += self.active.eq(0)
 
         # A commit in the apply cycle still stages (the apply above used the old staged set).
         with m.If(self.commit):

@@ -496,6 +496,8 @@ class ServoCoreModel:
         self._m_commit = ft["commit"].mask
         self._m_clear = ft["clear_faults"].mask
         self._m_clear_enc = ft["clear_enc_errors"].mask
+        self._m_arm = ft["arm"].mask
+        self._m_lock = ft["lock_watchdog"].mask
         self._arm_lsb = ft["index_arm"].lsb
         self._m_enable = self._fields["CONTROL"]["enable"].mask
         fb = self._fields["BUS_ERROR"]
@@ -518,6 +520,10 @@ class ServoCoreModel:
         self._period = reset("SAMPLE_PERIOD_CYCLES")
         self._apply_delay = reset("APPLY_DELAY_CYCLES")  # the one in force
         self._wd_n = reset("WATCHDOG_STROBES")  # the one in force
+        self._tmo_T = reset("WATCHDOG_TIMEOUT_CYCLES")  # the register (loaded by each apply)
+        self._tmo_at = max(1, self._tmo_T)  # first cycle of the clock watchdog's cause
+        self._wd_locked = 0
+        self._armed = self._drive_on = 0  # both 0 whenever safe (kept so by _log_safe)
         self._limits_new = []  # (cycle it comes into force, attribute, value) after a write
         self._sclk_div = reset("DAC_SCLK_DIV")
         self._pwm_top = reset("PWM_TOP_CYCLES")
@@ -563,7 +569,7 @@ class ServoCoreModel:
         self._pwm_config_changes = [(0, reset("PWM_CONFIG"))]
         # logs
         self.active_changes: list[tuple[int, tuple[int, ...]]] = []
-        self.drive_enable_changes: list[tuple[int, int]] = [(0, 1)]
+        self.drive_enable_changes: list[tuple[int, int]] = [(0, 0)]
         self.irq_changes: list[tuple[int, int]] = [(0, 0)]
         self._safe_log = 0
         self._nxt = None  # cached next event cycle of the settled state (None = recompute)
@@ -676,7 +682,7 @@ class ServoCoreModel:
             r[1], r[2] = new, t
             return
         width_mask = (1 << reg.width) - 1
-        if reg.access is Access.RO:
+        if reg.access is Access.RO or (reg.lockable and self._wd_locked):
             self._bus_error |= self._e_ro_write
         elif reg.access is Access.WO:
             self._trig_at, self._trig_val = t, wdata & width_mask
@@ -698,6 +704,8 @@ class ServoCoreModel:
             self._limits_new.append((t + APPLY_DELAY_LATENCY_CYCLES, "_apply_delay", value))
         elif name == "WATCHDOG_STROBES":
             self._limits_new.append((t + WATCHDOG_STROBES_LATENCY_CYCLES, "_wd_n", value))
+        elif name == "WATCHDOG_TIMEOUT_CYCLES":
+            self._tmo_T = value
         elif name == "DAC_SCLK_DIV":
             self._sclk_div = value
         elif name == "PWM_TOP_CYCLES":
@@ -784,27 +792,31 @@ class ServoCoreModel:
 
     def _safe_now(self):
         wd_cause = self._wd_n != 0 and self._missed >= self._wd_n
-        return int(bool(self._fwd or self._fes or wd_cause or not self._estop_sync))
+        return int(bool(self._fwd or self._fes or wd_cause or self.t >= self._tmo_at
+                        or not self._estop_sync))
 
     def _status(self):
         f = self._fields["STATUS"]
         safe = self._safe_now()
         t = self.t
         busy = any(t < idle for idle in self._dac_idle)
-        bits = {"irq_pending": self._irq, "safe": safe, "drive_enable": 1 - safe,
+        bits = {"irq_pending": self._irq, "safe": safe, "drive_enable": int(self._drive_on and not safe),
                 "fault_watchdog": self._fwd, "fault_estop": self._fes,
                 "commit_pending": self._pending, "bus_error": int(self._bus_error != 0),
-                "dac_busy": int(busy)}
+                "dac_busy": int(busy), "armed": int(self._armed and not safe),
+                "watchdog_locked": self._wd_locked}
         word = 0
         for name, v in bits.items():
             word |= v << f[name].lsb
         return word
 
     def _log_safe(self):
-        safe = self._safe_now()
-        if safe != self._safe_log:
-            self._safe_log = safe
-            self.drive_enable_changes.append((self.t, 1 - safe))
+        """Disarm on the safe state and log the drive enable level (1 = drives on)."""
+        if self._safe_now():
+            self._armed = self._drive_on = 0
+        if self._drive_on != self._safe_log:
+            self._safe_log = self._drive_on
+            self.drive_enable_changes.append((self.t, self._drive_on))
 
     # -------------------------------------------------------------------------------- scheduler
 
@@ -853,11 +865,14 @@ class ServoCoreModel:
         else:
             wd_cause = self._missed >= wd_n
         est = not self._estop_sync
-        if (wd_cause and not self._fwd) or (est and not self._fes):
+        tmo = t >= self._tmo_at
+        if ((wd_cause or tmo) and not self._fwd) or (est and not self._fes):
             return t
-        safe = self._fwd or self._fes or wd_cause or est
-        if bool(safe) != bool(self._safe_d):
+        safe = self._fwd or self._fes or wd_cause or tmo or est
+        if bool(safe) != bool(self._safe_d) or (safe and any(self._active)):
             return t
+        if not tmo:
+            nxt = min(nxt, self._tmo_at)
         for j, owed in enumerate(self._dac_owed):
             if self._dac_start[j]:
                 return t
@@ -883,7 +898,7 @@ class ServoCoreModel:
         ev = self._estop_ev
         if self._estop_ptr < len(ev) and ev[self._estop_ptr][0] <= t2:
             self._update_estop()
-            self._log_safe()
+        self._log_safe()
 
     def _update_estop(self):
         ev, i, t = self._estop_ev, self._estop_ptr, self.t
@@ -918,6 +933,8 @@ class ServoCoreModel:
                 self._snap[i] = (o[0], o[1], o[2], errors, status, o[9])
             self._seq_snap = (seq + 1) & _M32
         if trig:
+            if trig & self._m_lock:
+                self._wd_locked = 1
             if trig & self._m_clear_enc:
                 for dec in self._dec:
                     dec.clear(t)
@@ -966,9 +983,21 @@ class ServoCoreModel:
         wd_on = wd_n != 0
         missed, fed = self._missed, self._fed
         wd_cause = wd_on and missed >= wd_n
+        tmo = t >= self._tmo_at
+        if applied:  # the clock watchdog reloads T
+            self._tmo_at = t + 1 + max(1, self._tmo_T)
+        wd_cause = wd_cause or tmo
         est = not self._estop_sync
         any_fault = self._fwd or self._fes
         safe = bool(any_fault or wd_cause or est)
+        if safe and any(self._active):  # the active set goes to 0 while safe (an apply is dropped)
+            self._pwm_advance(t + 1)
+            zeros = self._active = (0,) * self.n_axes
+            log = self.active_changes
+            if log and log[-1][0] == t + 1:
+                log.pop()
+            if not log or log[-1][1] != zeros:
+                log.append((t + 1, zeros))
         if not any_fault and (wd_cause or est):
             self._fault_seq = seq
         if wd_cause:
@@ -991,6 +1020,7 @@ class ServoCoreModel:
             self._fed = 1
         safe_rise = safe and not self._safe_d
         self._safe_d = int(safe)
+        armed_old, on_old = self._armed, self._drive_on
 
         # DAC update requests: owed after an apply or the start of the safe state; a registered
         # start one clock after owed meets an idle DAC, served with the codes of its own cycle
@@ -998,7 +1028,8 @@ class ServoCoreModel:
             start = self._dac_start[j]
             if start:
                 lo = j * DAC_CHANNELS
-                self._dac_serve(j, t, (0,) * self._dac_ch[j] if safe else active_old[lo:lo + self._dac_ch[j]])
+                off = safe or not on_old
+                self._dac_serve(j, t, (0,) * self._dac_ch[j] if off else active_old[lo:lo + self._dac_ch[j]])
             self._dac_start[j] = 0
             if self._dac_owed[j] and t >= self._dac_idle[j] and not start:
                 self._dac_start[j], self._dac_owed[j] = 1, 0
@@ -1013,6 +1044,9 @@ class ServoCoreModel:
                     setattr(self, attribute, value)
             self._limits_new = [new for new in self._limits_new if new[0] > t]
         self._update_estop()
+        # armed and the drive: cleared by _log_safe when safe in cycle t + 1
+        self._armed = int(armed_old or bool(trig & self._m_arm))
+        self._drive_on = int(on_old or (armed_old and applied))
         self._log_safe()
 
     def _dac_serve(self, j, t, codes):

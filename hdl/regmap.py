@@ -51,6 +51,8 @@ __all__ = [
     "DAC_SCLK_MAX_HZ",
     "DEFAULT_WATCHDOG_STROBES",
     "DEFAULT_FILTER_CYCLES",
+    "DEFAULT_WATCHDOG_TIMEOUT_S",
+    "WATCHDOG_TIMEOUT_BITS",
 ]
 
 #: build options: which command outputs the top instantiates
@@ -82,6 +84,12 @@ DAC_SCLK_MAX_HZ = 30_000_000
 DEFAULT_WATCHDOG_STROBES = 10
 #: reset FILTER_CYCLES (60 ns at 50 MHz)
 DEFAULT_FILTER_CYCLES = 3
+#: reset WATCHDOG_TIMEOUT_CYCLES in seconds (2x the strobe watchdog at 1 kHz): the clock watchdog
+#: runs from reset, so the firmware has this long to apply its first command set
+DEFAULT_WATCHDOG_TIMEOUT_S = 0.02
+#: width of WATCHDOG_TIMEOUT_CYCLES: at most 2^24 - 1 clocks (335 ms at 50 MHz), so no value
+#: silences the clock watchdog for long
+WATCHDOG_TIMEOUT_BITS = 24
 
 _COUNTER_BITS = {"SAMPLE_PERIOD_CYCLES": 32, "PWM_TOP_CYCLES": 16, "DAC_SCLK_DIV": 8}
 
@@ -123,7 +131,9 @@ class Register:
     ``width`` is the number of implemented low bits; ``reset`` the value after reset (for RO
     registers the value the core shows before its first update); ``snapshot`` marks registers
     latched on the sample strobe; ``signed`` marks two's complement contents; ``constant`` marks
-    RO registers fixed by the build (the bank drives them from ``reset``).
+    RO registers fixed by the build (the bank drives them from ``reset``); ``lockable`` marks RW
+    registers that become read-only (a write is ignored and sets ``BUS_ERROR.ro_write``) once
+    ``TRIGGER.lock_watchdog`` was pulsed, until the next reset.
     """
 
     name: str
@@ -136,6 +146,7 @@ class Register:
     signed: bool = False
     snapshot: bool = False
     constant: bool = False
+    lockable: bool = False
 
     def __post_init__(self):
         if not 1 <= self.width <= 32:
@@ -268,6 +279,8 @@ def _defaults(n_axes, clk_hz, output, sample_rate_hz, pwm_frequency_hz):
         if div >= (1 << _COUNTER_BITS["DAC_SCLK_DIV"]):
             raise RegisterMapError(f"clk_hz={clk_hz} needs DAC sclk_div={div}, which does not fit 8 bits")
         out["DAC_SCLK_DIV"] = div
+    out["WATCHDOG_TIMEOUT_CYCLES"] = min(round(clk_hz * DEFAULT_WATCHDOG_TIMEOUT_S),
+                                         (1 << WATCHDOG_TIMEOUT_BITS) - 1)
     return out
 
 
@@ -292,16 +305,22 @@ def _global_registers(n_axes, clk_hz, output, d):
            _f("commit", 1, 1, "copy all COMMAND shadows into the staged set (applied at the apply point)"),
            _f("clear_faults", 2, 1, "clear watchdog/e-stop faults whose cause is gone"),
            _f("clear_enc_errors", 3, 1, "clear every axis' error counters and sticky flags"),
+           _f("arm", 4, 1, "arm the drives (refused while safe): the next applied set turns them on"),
+           _f("lock_watchdog", 5, 1, "make WATCHDOG_STROBES and WATCHDOG_TIMEOUT_CYCLES read-only until reset"),
+           *((_f("dac_reinit", 6, 1, "re-send the AD5754R init frames, wait the power-up time, load 0 V"),)
+             if has_dac else ()),
            _f("index_arm", 8, n_axes, "bit i arms the index latch of axis i"))),
-        R("STATUS", A.RO, 8, "Live status.",
+        R("STATUS", A.RO, 10, "Live status.",
           (_f("irq_pending", 0, 1, "sample interrupt pending"),
            _f("safe", 1, 1, "outputs forced to the safe state"),
-           _f("drive_enable", 2, 1, "drive enable pin level"),
+           _f("drive_enable", 2, 1, "drives on (the drive_enable_n pin is its inverse)"),
            _f("fault_watchdog", 3, 1, "sticky: command watchdog tripped"),
            _f("fault_estop", 4, 1, "sticky: e-stop tripped"),
            _f("commit_pending", 5, 1, "a commit waits for its apply point"),
            _f("bus_error", 6, 1, "OR of the BUS_ERROR bits"),
-           _f("dac_busy", 7, 1, "DAC SPI transfer in progress (0 without DAC)"))),
+           _f("dac_busy", 7, 1, "DAC SPI transfer in progress (0 without DAC)"),
+           _f("armed", 8, 1, "TRIGGER.arm taken and no safe state since (drives on after the next applied set)"),
+           _f("watchdog_locked", 9, 1, "TRIGGER.lock_watchdog pulsed since reset"))),
         R("BUS_ERROR", A.W1C, 3, "Sticky bus errors; write 1 to clear.",
           (_f("unmapped_read", 0, 1, f"read of an unmapped address (returned 0x{UNMAPPED_READ_VALUE:08X})"),
            _f("unmapped_write", 1, 1, "write to an unmapped address (ignored)"),
@@ -312,9 +331,10 @@ def _global_registers(n_axes, clk_hz, output, d):
           "Apply point in clocks after the strobe; 0 = apply on the clock after commit. "
           "A new value is in force one clock after it reads back."),
         R("WATCHDOG_STROBES", A.RW, 16,
-          "Trip the watchdog after this many strobes without an applied commit; 0 = disabled. "
-          "A new value is in force one clock after it reads back.",
-          reset=DEFAULT_WATCHDOG_STROBES),
+          "Trip the watchdog after this many strobes without an applied commit; 0 = disabled "
+          "(the clock watchdog, WATCHDOG_TIMEOUT_CYCLES, cannot be). "
+          "A new value is in force one clock after it reads back. Lockable.",
+          reset=DEFAULT_WATCHDOG_STROBES, lockable=True),
         R("SEQ", A.RO, 32, "Number of the strobe that latched the snapshot registers.", snapshot=True),
         R("APPLIED_SEQ", A.RO, 32, "Strobe sequence number when the last commit was applied."),
         R("FAULT_SEQ", A.RO, 32, "Strobe sequence number at the first fault trip."),
@@ -331,6 +351,11 @@ def _global_registers(n_axes, clk_hz, output, d):
         regs.append(R("PWM_CONFIG", A.RW, 16, "PWM output mode.",
                       (_f("mode", 0, 1, "0 = sign-magnitude PWM + DIR, 1 = complementary pair"),
                        _f("deadtime_cycles", 8, 8, "dead time of the complementary pair (clocks)"))))
+    regs.append(R("WATCHDOG_TIMEOUT_CYCLES", A.RW, WATCHDOG_TIMEOUT_BITS,
+                  "Clock watchdog, counted in clocks from reset and from each applied command set "
+                  "whatever CONTROL and the strobe do: safe once T clocks pass without one (0 acts as 1). "
+                  "A new value is loaded by the next applied set. Lockable.",
+                  reset=d["WATCHDOG_TIMEOUT_CYCLES"], lockable=True))
     return regs
 
 

@@ -1,15 +1,15 @@
-"""Safety monitor: command watchdog on the sample strobe, e-stop input, sticky fault records."""
+"""Safety monitor: command watchdogs (strobe count and clocks), e-stop input, sticky fault records,
+and the armed drive enable."""
 
 from amaranth import C, Cat, Module, Signal
 from amaranth.lib import wiring
-from amaranth.lib.cdc import FFSynchronizer
 from amaranth.lib.wiring import In, Out
 
 from deltaservo.hdl.kept import kept, kept_eq
-from deltaservo.hdl.regmap import DEFAULT_WATCHDOG_STROBES
+from deltaservo.hdl.regmap import DEFAULT_WATCHDOG_STROBES, WATCHDOG_TIMEOUT_BITS
 
 __all__ = ["SafetyMonitor", "SafetyParameterError", "ESTOP_RESPONSE_CYCLES", "WATCHDOG_RESPONSE_CYCLES",
-           "WATCHDOG_STROBES_LATENCY_CYCLES"]
+           "WATCHDOG_STROBES_LATENCY_CYCLES", "timeout_trip_cycle"]
 
 #: Cycles from the cycle in which ``estop_n`` reads 0 (set before the clock edge) to the first
 #: cycle with ``safe`` = 1: the 2-FF synchroniser. An asynchronous fall adds < 1 clock of phase.
@@ -24,6 +24,14 @@ WATCHDOG_RESPONSE_CYCLES = 1
 WATCHDOG_STROBES_LATENCY_CYCLES = 1
 
 _U16_MAX = (1 << 16) - 1
+
+
+def timeout_trip_cycle(last_applied_cycle: int | None, timeout_cycles: int) -> int:
+    """First cycle with ``safe`` = 1 from the clock watchdog alone: ``timeout_cycles`` (T, the
+    value loaded; 0 acts as 1) after reset (``last_applied_cycle`` None: T loaded at reset), or
+    T + 1 after the cycle ``applied`` was last high."""
+    t = max(1, timeout_cycles)
+    return t if last_applied_cycle is None else last_applied_cycle + 1 + t
 
 
 class SafetyParameterError(ValueError):
@@ -55,19 +63,33 @@ class SafetyMonitor(wiring.Component):
         Raw asynchronous e-stop pin, active low, 2-FF synchronised (synchroniser init 1,
         not reset). Response: ``safe`` is 1 ``ESTOP_RESPONSE_CYCLES`` = 2 cycles after the
         first cycle whose clock edge samples the pin low.
+    watchdog_timeout_cycles : In(24)
+        T of the clock watchdog, which no register can switch off: a down-counter loaded with T
+        at reset (``watchdog_timeout_init``) and by every ``applied`` pulse (the input of that
+        cycle), counting every clock whatever the strobe does. ``safe`` is 1 from the T-th
+        cycle after reset, or the (T + 1)-th after the last ``applied``, until an ``applied``
+        (:func:`timeout_trip_cycle`; T = 0 acts as 1). Its fault flag is ``fault_watchdog``.
     clear : In(1)
         Pulse: clear each sticky fault whose cause is gone (e-stop: synchronised pin high;
         watchdog: an ``applied`` pulse since the trip, or N = 0). A fault whose cause
         persists stays set.
+    arm : In(1)
+        Pulse: arm the drives (``armed`` from the next cycle), unless ``safe`` is 1 in the next
+        cycle. The first ``applied`` in a later cycle while armed turns the drive on.
 
     Outputs
     -------
     safe : Out(1)
         1 = force every output to its safe state (DAC 0 V code, PWM low, drives off).
         The OR of the sticky faults and of their live causes, so it rises one cycle before
-        the matching ``fault_*`` flag. 0 after reset (every command also resets to 0).
-    drive_enable : Out(1)
-        Inverse of ``safe``.
+        the matching ``fault_*`` flag; a flip-flop (loaded from their next values). 0 after
+        reset (every command also resets to 0).
+    armed : Out(1)
+        1 from the cycle after an accepted ``arm`` until ``safe``; reset 0.
+    drive_enable_n : Out(1), reset 1
+        Drive enable pin, active low, a flip-flop: 0 (drives on) from the cycle after an
+        ``applied`` pulse that found ``armed`` = 1, back to 1 in the same cycle as ``safe``
+        rises. 1 through and after reset, and after any fault until arm + a fresh applied set.
     fault_watchdog, fault_estop : Out(1)
         Sticky fault flags, set one cycle after their cause first shows; reset 0.
     fault_seq : Out(32)
@@ -83,9 +105,12 @@ class SafetyMonitor(wiring.Component):
         clock for clock, as with False when that input is what it says.
     watchdog_strobes_init : int 0..65535, default the map's WATCHDOG_STROBES reset
         The N in force in cycle 0 (the bank's reset value).
+    watchdog_timeout_init : int 1..2**24 - 1
+        T loaded at reset (the bank's WATCHDOG_TIMEOUT_CYCLES reset value).
     """
 
-    def __init__(self, *, lookahead=False, watchdog_strobes_init=DEFAULT_WATCHDOG_STROBES):
+    def __init__(self, *, lookahead=False, watchdog_strobes_init=DEFAULT_WATCHDOG_STROBES,
+                 watchdog_timeout_init=1_000_000):
         if not isinstance(lookahead, bool):
             self._MustUse__silence = True  # a rejected instance is not an unused design
             raise SafetyParameterError(f"lookahead must be True or False, not {lookahead!r}")
@@ -94,12 +119,20 @@ class SafetyMonitor(wiring.Component):
             self._MustUse__silence = True
             raise SafetyParameterError(
                 f"watchdog_strobes_init must be an integer in 0..65535, not {watchdog_strobes_init!r}")
+        t_max = (1 << WATCHDOG_TIMEOUT_BITS) - 1
+        if isinstance(watchdog_timeout_init, bool) or not isinstance(watchdog_timeout_init, int) \
+                or not 1 <= watchdog_timeout_init <= t_max:
+            self._MustUse__silence = True
+            raise SafetyParameterError(
+                f"watchdog_timeout_init must be an integer in 1..{t_max}, not {watchdog_timeout_init!r}")
         self.lookahead = lookahead
         self._wd_init = watchdog_strobes_init
+        self._tmo_init = watchdog_timeout_init
         members = {
             "strobe": In(1), "applied": In(1), "seq": In(32), "watchdog_strobes": In(16),
-            "estop_n": In(1), "clear": In(1),
-            "safe": Out(1), "drive_enable": Out(1), "fault_watchdog": Out(1),
+            "watchdog_timeout_cycles": In(WATCHDOG_TIMEOUT_BITS),
+            "estop_n": In(1), "clear": In(1), "arm": In(1),
+            "safe": Out(1), "armed": Out(1), "drive_enable_n": Out(1, init=1), "fault_watchdog": Out(1),
             "fault_estop": Out(1), "fault_seq": Out(32),
         }
         if lookahead:
@@ -109,8 +142,11 @@ class SafetyMonitor(wiring.Component):
     def elaborate(self, platform):
         m = Module()
 
-        estop_n_sync = Signal(init=1)
-        m.submodules.estop_sync = FFSynchronizer(self.estop_n, estop_n_sync, init=1, stages=2)
+        # 2-FF synchroniser written out (not reset): its first stage is the next value of the
+        # second, which the registered safe needs
+        estop_s1 = Signal(init=1, reset_less=True, attrs={"async_reg": 1})
+        estop_n_sync = Signal(init=1, reset_less=True, attrs={"async_reg": 1})
+        m.d.sync += [estop_s1.eq(self.estop_n), estop_n_sync.eq(estop_s1)]
 
         # Consecutive sample periods ended without an applied commit; `fed` remembers an
         # applied pulse in the running period so its closing strobe does not count. Reset and
@@ -170,29 +206,45 @@ class SafetyMonitor(wiring.Component):
         with m.Elif(self.applied):
             m.d.sync += fed.eq(1)
 
+        # the strobe watchdog's cause as a flip-flop, from next values
+        wd_cause = Signal()
         if self.lookahead:
-            wd_cause = Signal()
-            m.d.sync += wd_cause.eq(wd_on_next & ge_next)
+            wd_cause_next = wd_on_next & ge_next
         else:
-            wd_cause = wd_on & (missed >= n_eff)
+            wd_cause_next = (self.watchdog_strobes != 0) & (missed_next >= self.watchdog_strobes)
+        m.d.sync += wd_cause.eq(wd_cause_next)
+
+        # Clock watchdog: rem counts T .. 1 (loaded by reset and every applied set); its cause
+        # is a flip-flop, set by the step from rem <= 1, after which rem holds.
+        rem = Signal(WATCHDOG_TIMEOUT_BITS, init=self._tmo_init)
+        tmo_cause = Signal()
+        tmo_next = Signal()
+        m.d.comb += tmo_next.eq(tmo_cause)
+        with m.If(self.applied):
+            m.d.sync += rem.eq(self.watchdog_timeout_cycles)
+            m.d.comb += tmo_next.eq(0)
+        with m.Elif(~tmo_cause):
+            m.d.sync += rem.eq(rem - 1)
+            m.d.comb += tmo_next.eq(kept_eq(m, "tmo_rem_le1", rem[1:], 0))
+        m.d.sync += tmo_cause.eq(tmo_next)
+
         estop_cause = ~estop_n_sync
+        any_cause_wd = wd_cause | tmo_cause
 
         any_fault = self.fault_watchdog | self.fault_estop
-        with m.If(~any_fault & (wd_cause | estop_cause)):
+        with m.If(~any_fault & (any_cause_wd | estop_cause)):
             m.d.sync += self.fault_seq.eq(self.seq)
 
         # Set wins over clear, so a clear is refused exactly while the cause persists.
-        with m.If(wd_cause):
-            m.d.sync += self.fault_watchdog.eq(1)
-        with m.Elif(self.clear):
-            m.d.sync += self.fault_watchdog.eq(0)
-        with m.If(estop_cause):
-            m.d.sync += self.fault_estop.eq(1)
-        with m.Elif(self.clear):
-            m.d.sync += self.fault_estop.eq(0)
+        fwd_next = any_cause_wd | (self.fault_watchdog & ~self.clear)
+        fes_next = estop_cause | (self.fault_estop & ~self.clear)
+        m.d.sync += [self.fault_watchdog.eq(fwd_next), self.fault_estop.eq(fes_next)]
 
-        m.d.comb += [
-            self.safe.eq(any_fault | wd_cause | estop_cause),
-            self.drive_enable.eq(~self.safe),
-        ]
+        # safe, armed and the drive enable pin: flip-flops loaded from next values, so the pin
+        # falls in the same cycle as safe rises and never glitches
+        safe_next = fwd_next | fes_next | wd_cause_next | tmo_next | ~estop_s1
+        armed_next = ~safe_next & (self.armed | self.arm)
+        on_next = ~safe_next & (~self.drive_enable_n | (self.armed & self.applied))
+        m.d.sync += [self.safe.eq(safe_next), self.armed.eq(armed_next),
+                     self.drive_enable_n.eq(~on_next)]
         return m

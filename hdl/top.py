@@ -13,9 +13,15 @@ Data flow per sample period (``sync`` clocks; ``t0`` = strobe cycle, phase 0)::
     ta+1    DAC: the SPI transfer of all channels starts (Ad5754Master ``start``), LDAC at its
             end updates every channel at once. PWM: compares load at the next counter == 0.
 
-Safe state (``SafetyMonitor.safe``: watchdog or e-stop): PWM outputs low at once, drive_enable low,
-and a DAC update with the 0 V code (0x0000) on every channel starts as soon as the DAC is idle;
-while safe, every DAC update sends 0 V whatever the command.
+Drive enable (``drive_enable_n``, active low, a flip-flop, 1 through and after reset): the drives
+are off until the firmware pulses TRIGGER.arm and a command set is applied after it; any safe state
+turns them off again in the same clock, disarms, and zeroes the active command set, so nothing
+returns after TRIGGER.clear_faults without a new arm and a fresh applied set. While the drives
+are off, the PWM outputs are low and every DAC update sends the 0 V code.
+
+Safe state (``SafetyMonitor.safe``: strobe watchdog, clock watchdog or e-stop): PWM outputs low at
+once, drive_enable_n high, and a DAC update with the 0 V code (0x0000) on every channel starts as
+soon as the DAC is idle.
 
 The register map is :func:`~deltaservo.hdl.regmap.build_register_map` of the same parameters
 (``self.regmap``). Pins (all ``sync``-domain, except the raw encoder and e-stop inputs, which the
@@ -89,7 +95,7 @@ class ServoCore(wiring.Component):
             }
         if self.regmap.has_pwm:
             members |= {"pwm_h": Out(n_axes), "pwm_l": Out(n_axes), "pwm_dir": Out(n_axes)}
-        members |= {"drive_enable": Out(1), "irq": Out(1)}
+        members |= {"drive_enable_n": Out(1, init=1), "irq": Out(1)}
         super().__init__(members)
 
     def _field(self, value, register, name):
@@ -104,7 +110,9 @@ class ServoCore(wiring.Component):
         m.submodules.timebase = tb = SampleTimebase()
         # lookahead: the apply-point compares come from flip-flops (UP5K Fmax), same behaviour
         m.submodules.command = cmd = CommandPath(n, lookahead=True)
-        m.submodules.safety = saf = SafetyMonitor(lookahead=True, watchdog_strobes_init=rm.definition("WATCHDOG_STROBES").reset)
+        m.submodules.safety = saf = SafetyMonitor(
+            lookahead=True, watchdog_strobes_init=rm.definition("WATCHDOG_STROBES").reset,
+            watchdog_timeout_init=rm.definition("WATCHDOG_TIMEOUT_CYCLES").reset)
         decs = []
         for i in range(n):
             dec = QuadratureDecoder()
@@ -117,6 +125,11 @@ class ServoCore(wiring.Component):
         clear_faults = self._field(trig, "TRIGGER", "clear_faults")
         clear_enc = self._field(trig, "TRIGGER", "clear_enc_errors")
         index_arm = self._field(trig, "TRIGGER", "index_arm")
+        # the watchdog registers become read-only until reset
+        wd_locked = Signal()
+        with m.If(self._field(trig, "TRIGGER", "lock_watchdog")):
+            m.d.sync += wd_locked.eq(1)
+        m.d.comb += bank.lock.eq(wd_locked)
 
         m.d.comb += [
             tb.period_cycles.eq(bank.sample_period_cycles),
@@ -135,6 +148,7 @@ class ServoCore(wiring.Component):
             cmd.wr_axis.eq(wr_axis),
             cmd.wr_data.eq(bank.command.as_value().word_select(wr_axis, COMMAND_BITS)),
             cmd.commit.eq(commit),
+            cmd.zero.eq(saf.safe),
             cmd.seq.eq(tb.seq),
             cmd.phase_cycles.eq(tb.phase_cycles),
             cmd.apply_delay_cycles.eq(bank.apply_delay_cycles),
@@ -149,9 +163,11 @@ class ServoCore(wiring.Component):
             saf.seq.eq(tb.seq),
             saf.watchdog_strobes.eq(bank.watchdog_strobes),
             saf.watchdog_strobes_next.eq(bank.watchdog_strobes_next),
+            saf.watchdog_timeout_cycles.eq(bank.watchdog_timeout_cycles),
             saf.estop_n.eq(self.estop_n),
             saf.clear.eq(clear_faults),
-            self.drive_enable.eq(saf.drive_enable),
+            saf.arm.eq(self._field(trig, "TRIGGER", "arm")),
+            self.drive_enable_n.eq(saf.drive_enable_n),
         ]
 
         # Snapshot: every axis on the edge that ends the strobe cycle.
@@ -193,9 +209,10 @@ class ServoCore(wiring.Component):
             bank.late_commit_count.eq(cmd.late_commit_count),
             bank.irq_overrun_count.eq(tb.irq_overrun_count),
             bank.status.eq(self._pack(
-                m, "STATUS", irq_pending=tb.irq, safe=saf.safe, drive_enable=saf.drive_enable,
+                m, "STATUS", irq_pending=tb.irq, safe=saf.safe, drive_enable=~saf.drive_enable_n,
                 fault_watchdog=saf.fault_watchdog, fault_estop=saf.fault_estop,
-                commit_pending=cmd.commit_pending, bus_error=bus_error, dac_busy=dac_busy)),
+                commit_pending=cmd.commit_pending, bus_error=bus_error, dac_busy=dac_busy,
+                armed=saf.armed, watchdog_locked=wd_locked)),
         ]
 
         if rm.has_dac:
@@ -207,7 +224,7 @@ class ServoCore(wiring.Component):
                 pwm.duty.eq(cmd.active),
                 pwm.mode.eq(self._field(bank.pwm_config, "PWM_CONFIG", "mode")),
                 pwm.deadtime_cycles.eq(self._field(bank.pwm_config, "PWM_CONFIG", "deadtime_cycles")),
-                pwm.safe.eq(saf.safe),
+                pwm.safe.eq(saf.drive_enable_n),  # rises with safe
                 self.pwm_h.eq(pwm.pwm_h),
                 self.pwm_l.eq(pwm.pwm_l),
                 self.pwm_dir.eq(pwm.dir),
@@ -235,7 +252,7 @@ class ServoCore(wiring.Component):
                 m.d.sync += owed.eq(1)
             for k in range(n_ch):  # channel k of DAC j is axis 4j + k
                 axis = j * DAC_CHANNELS + k
-                m.d.comb += dac.codes[k].eq(Mux(saf.safe, 0, cmd.active[axis]))
+                m.d.comb += dac.codes[k].eq(Mux(saf.drive_enable_n, 0, cmd.active[axis]))
             m.d.comb += [
                 dac.start.eq(start),
                 dac.sclk_div.eq(bank.dac_sclk_div),

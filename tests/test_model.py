@@ -81,7 +81,7 @@ def run_sim(core, stim, end):
         ack = act[0] + BUS_ACCESS_CYCLES - 1
         actions.setdefault(ack, []).append((ack, "ack", act[1], act[2]))
     n = core.n_axes
-    watched = ["drive_enable", "irq"]
+    watched = ["drive_enable_n", "irq"]
     if core.regmap.has_dac:
         watched += ["dac_sclk", "dac_sdin", "dac_sync_n", "dac_ldac_n"]
     if core.regmap.has_pwm:
@@ -145,6 +145,8 @@ def run_sim(core, stim, end):
     for name, sig in zip(watched, sigs):
         sim.add_testbench(monitor(name, sig), background=True)
     sim.run()
+    # the model logs the drive enable level (1 = on); the pin is active low
+    changes["drive_enable"] = [(c, 1 - v) for c, v in changes.pop("drive_enable_n")]
     return reads, changes
 
 
@@ -413,18 +415,24 @@ def test_a_new_apply_delay_is_in_force_one_clock_after_it_reads_back():
 def test_a_lowered_watchdog_limit_trips_one_clock_after_it_reads_back():
     """No commit ever: 5 empty periods have ended when WATCHDOG_STROBES drops from 50 to 3. The
     register holds 3 from write + WRITE_EFFECT_CYCLES, the watchdog uses it
-    WATCHDOG_STROBES_LATENCY_CYCLES later, and drive_enable (combinational from safe) falls
-    in that cycle. The model must follow clock for clock."""
+    WATCHDOG_STROBES_LATENCY_CYCLES later, and STATUS.safe rises in that cycle (fault_watchdog
+    one cycle later, so a read there shows safe without the flag). The model must follow clock
+    for clock. The drive enable stays off throughout: nothing armed it."""
     core, model = ServoCore(n_axes=3), ServoCoreModel(n_axes=3)
     st = Stimulus(core.regmap)
     c = st.write(1, "SAMPLE_PERIOD_CYCLES", 100)
     c = st.write(c, "WATCHDOG_STROBES", 50)
     w = st.write(c, "CONTROL", 1)
     lowered = w + 650
+    st.read(lowered - BUS_ACCESS_CYCLES, "STATUS")
     st.write(lowered, "WATCHDOG_STROBES", 3)
-    compare(core, model, st, lowered + 100)
-    assert model.drive_enable_changes == [
-        (0, 1), (lowered + WRITE_EFFECT_CYCLES + WATCHDOG_STROBES_LATENCY_CYCLES, 0)]
+    trip = lowered + WRITE_EFFECT_CYCLES + WATCHDOG_STROBES_LATENCY_CYCLES
+    st.read(trip, "STATUS")
+    reads, _ = compare(core, model, st, lowered + 100)
+    fs = core.regmap.definition("STATUS")
+    bits = [tuple((v & fs.field(f).mask) >> fs.field(f).lsb for f in ("safe", "fault_watchdog")) for _, _, v in reads[-2:]]
+    assert bits == [(0, 0), (1, 0)]
+    assert model.drive_enable_changes == [(0, 0)]
 
 
 def test_index_rise_in_the_arm_pulse_clock_is_not_latched_but_one_clock_later_is():
