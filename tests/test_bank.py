@@ -396,3 +396,26 @@ def test_lookahead_write_lanes_and_data_merged_into_the_register_give_the_next_v
 def test_lookahead_of_a_register_that_is_not_rw_is_a_one_line_error(regmap, name):
     with pytest.raises(ValueError, match=rf"^lookahead needs RW register names, not '{name}'$"):
         RegisterBank(regmap, lookahead=(name,))
+
+
+def test_lockable_registers_ignore_writes_and_flag_ro_write_while_lock_is_high(regmap):
+    bank = RegisterBank(regmap)
+    be = regmap.definition("BUS_ERROR")
+    lockable = [r.name for r in regmap.definitions() if r.lockable]
+    assert lockable == ["WATCHDOG_STROBES", "WATCHDOG_TIMEOUT_CYCLES"]
+
+    async def tb(ctx):
+        for name in lockable:  # unlocked: an ordinary RW register
+            await wb_write(ctx, bank.bus, regmap.address(name), 123)
+            assert await wb_read(ctx, bank.bus, regmap.address(name)) == 123
+        assert await wb_read(ctx, bank.bus, regmap.address("BUS_ERROR")) == 0
+        ctx.set(bank.lock, 1)
+        for name in lockable:
+            await wb_write(ctx, bank.bus, regmap.address(name), 0)
+            assert await wb_read(ctx, bank.bus, regmap.address(name)) == 123
+        assert await wb_read(ctx, bank.bus, regmap.address("BUS_ERROR")) == be.field("ro_write").mask
+        # other RW registers stay writable
+        await wb_write(ctx, bank.bus, regmap.address("APPLY_DELAY_CYCLES"), 77)
+        assert await wb_read(ctx, bank.bus, regmap.address("APPLY_DELAY_CYCLES")) == 77
+
+    _run(bank, tb)

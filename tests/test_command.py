@@ -337,3 +337,18 @@ def test_lookahead_mode_matches_the_model_clock_for_clock_with_delay_changes_and
 def test_lookahead_must_be_a_bool():
     with pytest.raises(CommandPathParameterError, match=r"^lookahead must be True or False, not 1$"):
         CommandPath(1, lookahead=1)
+
+
+def test_zero_loads_a_zero_active_set_and_drops_sets_applied_while_it_is_high():
+    def stimulus(c):
+        return {"wr_en": int(c in (1, 30)), "wr_axis": 0, "wr_data": 1000 if c == 1 else 2000,
+                "commit": int(c in (3, 20, 32)), "zero": int(10 <= c < 25), "apply_delay_cycles": 0,
+                "seq": 0, "phase_cycles": 0}
+
+    trace = run_cycles(2, stimulus, 40)
+    assert trace[6]["active"] == [1000, 0]
+    assert trace[10]["active"] == [1000, 0] and trace[11]["active"] == [0, 0]  # zeroed from 11
+    assert trace[22]["applied"] == 1 and trace[22]["active"] == [0, 0]  # applied, set dropped
+    assert all(trace[c]["active"] == [0, 0] for c in range(11, 34))  # nothing returns by itself
+    assert trace[34]["active"] == [2000, 0]  # the fresh commit after zero fell
+

@@ -6,11 +6,13 @@ import pytest
 from amaranth.sim import Simulator
 
 from deltaservo.hdl.safety import (ESTOP_RESPONSE_CYCLES, WATCHDOG_RESPONSE_CYCLES, WATCHDOG_STROBES_LATENCY_CYCLES,
-                                   SafetyMonitor)
+                                   SafetyMonitor, timeout_trip_cycle)
 from amaranth_trace import run_trace, sample
 from deltaservo.hdl.regmap import DEFAULT_WATCHDOG_STROBES
 
-OUTPUTS = ("safe", "drive_enable", "fault_watchdog", "fault_estop", "fault_seq")
+OUTPUTS = ("safe", "armed", "drive_enable_n", "fault_watchdog", "fault_estop", "fault_seq")
+#: clock watchdog T of the short tests: beyond their length unless a test sets it
+LONG_TIMEOUT = 1_000_000
 PERIOD = 10  # strobes at cycles 0, 10, 20, ...
 
 
@@ -20,10 +22,11 @@ def timebase_inputs(cycle):
     return {"strobe": int(cycle % PERIOD == 0), "seq": -(-cycle // PERIOD)}
 
 
-def run_cycles(stimulus, n_cycles):
+def run_cycles(stimulus, n_cycles, timeout_init=LONG_TIMEOUT):
     """Per cycle: apply ``stimulus(cycle)`` over the defaults, record outputs, tick."""
-    dut = SafetyMonitor()
-    defaults = {"applied": 0, "estop_n": 1, "clear": 0, "watchdog_strobes": 0}
+    dut = SafetyMonitor(watchdog_timeout_init=timeout_init)
+    defaults = {"applied": 0, "estop_n": 1, "clear": 0, "watchdog_strobes": 0, "arm": 0,
+                "watchdog_timeout_cycles": timeout_init}
     return run_trace(dut, n_cycles, lambda cycle: defaults | timebase_inputs(cycle) | stimulus(cycle),
                      lambda ctx: sample(ctx, dut, OUTPUTS))
 
@@ -35,8 +38,11 @@ def first(trace, name, value=1, start=0):
 class SafetyModel:
     """Cycle model of the documented contract."""
 
-    def __init__(self, watchdog_strobes_init=DEFAULT_WATCHDOG_STROBES):
+    def __init__(self, watchdog_strobes_init=DEFAULT_WATCHDOG_STROBES, timeout_init=LONG_TIMEOUT):
         self.n = watchdog_strobes_init  # the N in force: last cycle's input
+        self.trip_at = max(1, timeout_init)  # first cycle of the clock watchdog's cause
+        self.t = 0
+        self.armed = self.on = 0
         self.sync = [1, 1]
         self.missed = 0
         self.fed = 1
@@ -44,13 +50,22 @@ class SafetyModel:
         self.fault_estop = 0
         self.fault_seq = 0
 
-    def cycle(self, strobe, applied, seq, watchdog_strobes, estop_n, clear):
+    def cycle(self, strobe, applied, seq, watchdog_strobes, estop_n, clear, arm=0,
+              watchdog_timeout_cycles=LONG_TIMEOUT):
         watchdog_strobes, self.n = self.n, watchdog_strobes
-        wd_cause = watchdog_strobes != 0 and self.missed >= watchdog_strobes
+        wd_cause = (watchdog_strobes != 0 and self.missed >= watchdog_strobes) or self.t >= self.trip_at
         estop_cause = not self.sync[1]
         safe = int(bool(self.fault_watchdog or self.fault_estop or wd_cause or estop_cause))
-        out = {"safe": safe, "drive_enable": 1 - safe, "fault_watchdog": self.fault_watchdog,
-               "fault_estop": self.fault_estop, "fault_seq": self.fault_seq}
+        if safe:
+            self.armed = self.on = 0
+        out = {"safe": safe, "armed": self.armed, "drive_enable_n": 1 - self.on,
+               "fault_watchdog": self.fault_watchdog, "fault_estop": self.fault_estop,
+               "fault_seq": self.fault_seq}
+        self.on = int(self.on or (self.armed and applied))
+        self.armed = int(self.armed or arm)
+        if applied:
+            self.trip_at = self.t + 1 + max(1, watchdog_timeout_cycles)
+        self.t += 1
         if not (self.fault_watchdog or self.fault_estop) and (wd_cause or estop_cause):
             self.fault_seq = seq
         self.fault_watchdog = int(wd_cause or (self.fault_watchdog and not clear))
@@ -79,7 +94,7 @@ def test_watchdog_trips_exactly_after_n_periods_without_an_applied_commit(n_stro
     tripping_strobe_cycle = 50 + PERIOD * n_strobes  # ends the N-th empty period
     assert first(trace, "safe") == tripping_strobe_cycle + WATCHDOG_RESPONSE_CYCLES
     assert first(trace, "fault_watchdog") == tripping_strobe_cycle + WATCHDOG_RESPONSE_CYCLES + 1
-    assert all(out["drive_enable"] == 1 - out["safe"] for out in trace)
+    assert all(out["drive_enable_n"] == 1 for out in trace)  # never armed
     # fault_seq holds the number of the tripping strobe (strobe k is at cycle (k - 1) * PERIOD).
     assert trace[-1]["fault_seq"] == tripping_strobe_cycle // PERIOD + 1
     assert trace[-1]["fault_estop"] == 0
@@ -111,7 +126,7 @@ def test_estop_forces_safe_after_the_documented_response_and_records_fault_seq(f
     trace = run_cycles(lambda c: {"estop_n": int(c < fall_cycle), "watchdog_strobes": 0}, 60)
     assert ESTOP_RESPONSE_CYCLES == 2  # 2-FF synchroniser, safe combinational from its output
     assert first(trace, "safe") == fall_cycle + ESTOP_RESPONSE_CYCLES
-    assert first(trace, "drive_enable", 0) == fall_cycle + ESTOP_RESPONSE_CYCLES
+    assert all(out["drive_enable_n"] == 1 for out in trace)  # never armed
     assert first(trace, "fault_estop") == fall_cycle + ESTOP_RESPONSE_CYCLES + 1
     recorded_in = fall_cycle + ESTOP_RESPONSE_CYCLES  # the cycle whose edge sets the flag
     assert trace[-1]["fault_seq"] == -(-recorded_in // PERIOD)
@@ -225,7 +240,8 @@ def test_lookahead_mode_matches_the_cycle_model_with_watchdog_strobes_changing_a
             estop_n ^= 1
         inputs.append(timebase_inputs(cycle) | {
             "applied": int(rng.random() < 0.04), "watchdog_strobes": limits[cycle],
-            "estop_n": estop_n, "clear": int(rng.random() < 0.05)})
+            "estop_n": estop_n, "clear": int(rng.random() < 0.05), "arm": int(rng.random() < 0.05),
+            "watchdog_timeout_cycles": LONG_TIMEOUT})
 
     dut = SafetyMonitor(lookahead=True, watchdog_strobes_init=limits[0])
     trace = []
@@ -255,3 +271,97 @@ def test_lookahead_must_be_a_bool():
 def test_watchdog_strobes_init_out_of_range_is_a_one_line_error():
     with pytest.raises(ValueError, match=r"^watchdog_strobes_init must be an integer in 0..65535, not 70000$"):
         SafetyMonitor(lookahead=True, watchdog_strobes_init=70000)
+
+
+# --- drive enable: off from reset and after any fault until arm + a fresh applied set ---------
+
+def test_drive_enable_n_stays_high_from_reset_with_no_firmware_and_commits_alone_do_not_enable():
+    trace = run_cycles(lambda c: {"applied": int(c % PERIOD == 4)}, 100)
+    assert all(out["drive_enable_n"] == 1 and out["armed"] == 0 for out in trace)
+
+
+def test_drive_turns_on_only_at_the_first_applied_set_after_the_arm_cycle():
+    # applied in the arm cycle itself does not count; the next one (cycle 24) does
+    trace = run_cycles(lambda c: {"arm": int(c == 14), "applied": int(c in (4, 14, 24))}, 40)
+    assert first(trace, "armed") == 15
+    assert first(trace, "drive_enable_n", 0) == 25
+    assert all(out["drive_enable_n"] == 0 for out in trace[25:])
+
+
+def test_safe_drops_the_drive_in_the_same_cycle_and_clear_alone_never_brings_it_back():
+    press, release, clear = 30, 40, 50
+
+    def stimulus(c):
+        return {"arm": int(c in (5, 60)), "applied": int(c % PERIOD == 8),
+                "estop_n": int(not press <= c < release), "clear": int(c == clear)}
+
+    trace = run_cycles(stimulus, 100)
+    assert first(trace, "drive_enable_n", 0) == 9
+    off = first(trace, "safe")
+    assert off == press + ESTOP_RESPONSE_CYCLES
+    assert trace[off]["drive_enable_n"] == 1 and trace[off]["armed"] == 0
+    assert trace[off - 1]["drive_enable_n"] == 0
+    # cleared at 50 (safe 0 from 51), applied sets at 58 and 68: off until the arm at 60 and
+    # the first applied set after it (68)
+    assert first(trace, "safe", 0, start=off) == clear + 1
+    assert all(trace[c]["drive_enable_n"] == 1 for c in range(off, 69))
+    assert trace[69]["drive_enable_n"] == 0
+
+
+def test_arm_while_safe_is_refused():
+    trace = run_cycles(lambda c: {"estop_n": int(c >= 20), "arm": int(c == 10),
+                                  "applied": int(c % PERIOD == 4)}, 60)
+    assert all(out["armed"] == 0 and out["drive_enable_n"] == 1 for out in trace)
+
+
+# --- clock watchdog: counts clocks from reset, needs no strobe, cannot be disabled ------------
+
+@pytest.mark.parametrize("timeout", [1, 7, 40])
+def test_clock_watchdog_trips_t_cycles_after_reset_with_no_strobe_and_the_strobe_watchdog_off(timeout):
+    trace = run_cycles(lambda c: {"strobe": 0, "watchdog_strobes": 0}, timeout + 5, timeout_init=timeout)
+    assert first(trace, "safe") == timeout == timeout_trip_cycle(None, timeout)
+    assert first(trace, "fault_watchdog") == timeout + 1
+
+
+@pytest.mark.parametrize("loaded", [0, 1, 25])
+def test_clock_watchdog_trips_t_plus_one_after_the_last_applied_set_and_zero_acts_as_one(loaded):
+    last = 30
+    trace = run_cycles(lambda c: {"strobe": 0, "applied": int(c in (10, 20, last)),
+                                  "watchdog_timeout_cycles": 100 if c < last else loaded},
+                       last + 40, timeout_init=100)
+    assert first(trace, "safe") == timeout_trip_cycle(last, loaded) == last + 1 + max(1, loaded)
+
+
+def test_clock_watchdog_trip_is_cleared_only_after_a_new_applied_set():
+    trace = run_cycles(lambda c: {"strobe": 0, "clear": int(c in (30, 45)), "applied": int(c == 40)},
+                       60, timeout_init=20)
+    assert first(trace, "fault_watchdog") == 21
+    assert trace[31]["fault_watchdog"] == 1  # cause persists at the first clear
+    assert first(trace, "fault_watchdog", 0, start=21) == 46
+
+
+def test_random_stimulus_with_arm_and_clock_watchdog_matches_the_cycle_model():
+    rng = random.Random(5)
+    inputs, estop_n, timeout = [], 1, 30
+    for cycle in range(3000):
+        if rng.random() < 0.004:
+            estop_n ^= 1
+        if rng.random() < 0.01:
+            timeout = rng.choice([0, 1, 12, 30, 80])
+        inputs.append(timebase_inputs(cycle) | {
+            "applied": int(rng.random() < 0.03), "watchdog_strobes": rng.choice([0, 3]) if cycle % 500 == 0 else 3,
+            "estop_n": estop_n, "clear": int(rng.random() < 0.05), "arm": int(rng.random() < 0.05),
+            "watchdog_timeout_cycles": timeout})
+    for cycle in range(1, 3000):  # hold watchdog_strobes between the 500-cycle changes
+        if cycle % 500:
+            inputs[cycle]["watchdog_strobes"] = inputs[cycle - 1]["watchdog_strobes"]
+    trace = run_cycles(lambda c: inputs[c], len(inputs), timeout_init=30)
+    model = SafetyModel(timeout_init=30)
+    assert trace == [model.cycle(**entry) for entry in inputs]
+    ons = sum(1 for a, b in zip(trace, trace[1:]) if a["drive_enable_n"] and not b["drive_enable_n"])
+    assert ons >= 3
+
+
+def test_watchdog_timeout_init_out_of_range_is_a_one_line_error():
+    with pytest.raises(ValueError, match=r"^watchdog_timeout_init must be an integer in 1..16777215, not 0$"):
+        SafetyMonitor(watchdog_timeout_init=0)
