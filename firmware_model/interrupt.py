@@ -180,6 +180,8 @@ class ServoFirmware:
         yield bus.write("WATCHDOG_STROBES", self.watchdog_strobes)
         for i in range(self.regmap.n_axes):
             yield bus.write("FILTER_CYCLES", tb.filter_cycles, axis=i)
+        # arm the drives: they turn on with the first command set applied after this (hdl/safety.py)
+        yield bus.write("TRIGGER", bus.pack("TRIGGER", arm=1))
         enable = bus.write("CONTROL", bus.pack("CONTROL", enable=1))
         yield enable
         self._bus_free = bus.bus_free_cycle

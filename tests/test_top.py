@@ -106,8 +106,9 @@ def test_reset_values_read_through_the_bus_match_the_map(core):
             reg = p.register
             if reg.constant or reg.access is Access.RW or reg.snapshot:
                 assert await bus.read(ctx, p.name, p.axis) == reg.reset, p.label
-        assert await bus.field(ctx, "STATUS", "drive_enable") == 1
+        assert await bus.field(ctx, "STATUS", "drive_enable") == 0  # off until armed
         assert await bus.field(ctx, "STATUS", "safe") == 0
+        assert ctx.get(core.drive_enable_n) == 1
 
     run(core, tb)
 
@@ -182,6 +183,7 @@ def test_commit_through_the_bus_updates_every_dac_channel_in_one_ldac(core):
         await bus.write(ctx, "SAMPLE_PERIOD_CYCLES", 1000)
         await bus.write(ctx, "APPLY_DELAY_CYCLES", 300)
         await bus.write(ctx, "CONTROL", 1)
+        await bus.pulse(ctx, "arm")  # or every DAC update sends 0 V
         for a, v in first.items():
             await bus.write(ctx, "COMMAND", v, a)
         await bus.pulse(ctx, "commit")
@@ -216,6 +218,7 @@ def test_estop_forces_pwm_low_drive_off_and_dac_to_zero_volts(core):
 
     async def tb(ctx):
         await bus.write(ctx, "WATCHDOG_STROBES", 0)
+        await bus.pulse(ctx, "arm")
         for a in range(3):
             await bus.write(ctx, "COMMAND", 16384, a)
         await bus.pulse(ctx, "commit")  # APPLY_DELAY 0: immediate
@@ -226,7 +229,7 @@ def test_estop_forces_pwm_low_drive_off_and_dac_to_zero_volts(core):
         ctx.set(core.estop_n, 0)
         for _ in range(8):
             await ctx.tick()
-        seen["during"] = (ctx.get(core.drive_enable), ctx.get(core.pwm_h), ctx.get(core.pwm_l))
+        seen["during"] = (ctx.get(core.drive_enable_n), ctx.get(core.pwm_h), ctx.get(core.pwm_l))
         await bus.wait_field(ctx, "STATUS", "dac_busy", 1)
         await bus.wait_field(ctx, "STATUS", "dac_busy", 0)
         seen["fault"] = await bus.field(ctx, "STATUS", "fault_estop")
@@ -234,14 +237,32 @@ def test_estop_forces_pwm_low_drive_off_and_dac_to_zero_volts(core):
         for _ in range(4):
             await ctx.tick()
         await bus.pulse(ctx, "clear_faults")
-        seen["after_clear"] = (await bus.field(ctx, "STATUS", "fault_estop"), ctx.get(core.drive_enable))
+        seen["after_clear"] = (await bus.field(ctx, "STATUS", "fault_estop"), ctx.get(core.drive_enable_n))
+        for _ in range(5200):  # two PWM periods: nothing comes back by itself
+            await ctx.tick()
+            seen["pwm_after_clear"] = seen.get("pwm_after_clear", 0) | ctx.get(core.pwm_h)
+        await bus.pulse(ctx, "commit")  # a commit alone: applied, but not armed
+        await bus.wait_field(ctx, "STATUS", "dac_busy", 1)
+        await bus.wait_field(ctx, "STATUS", "dac_busy", 0)
+        seen["commit_alone"] = ctx.get(core.drive_enable_n)
+        await bus.pulse(ctx, "arm")
+        for a in range(3):
+            await bus.write(ctx, "COMMAND", -8192, a)
+        await bus.pulse(ctx, "commit")
+        await bus.wait_field(ctx, "STATUS", "dac_busy", 1)
+        await bus.wait_field(ctx, "STATUS", "dac_busy", 0)
+        seen["armed_commit"] = ctx.get(core.drive_enable_n)
 
     run(core, tb, background=[dac_monitor(core, updates)])
     assert seen["pwm_seen_high"] == 0b111
-    assert seen["during"] == (0, 0, 0)
+    assert seen["during"] == (1, 0, 0)
     assert seen["fault"] == 1
-    assert seen["after_clear"] == (0, 1)
-    assert updates == [{a: dac_code(16384) for a in range(3)}, {a: 0 for a in range(3)}]
+    assert seen["after_clear"] == (0, 1)  # fault cleared, drive still off
+    assert seen["pwm_after_clear"] == 0
+    assert seen["commit_alone"] == 1 and seen["armed_commit"] == 0
+    # the shadows still hold 16384 at the lone commit, but it is sent as 0 V (drive off)
+    assert updates == [{a: dac_code(16384) for a in range(3)}, {a: 0 for a in range(3)},
+                       {a: 0 for a in range(3)}, {a: dac_code(-8192) for a in range(3)}]
 
 
 def test_watchdog_trips_when_no_commit_is_applied_and_records_the_strobe(core):
@@ -254,12 +275,12 @@ def test_watchdog_trips_when_no_commit_is_applied_and_records_the_strobe(core):
         await bus.write(ctx, "CONTROL", 1)
         await bus.wait_field(ctx, "STATUS", "fault_watchdog", 1)
         seen["fault_seq"] = await bus.read(ctx, "FAULT_SEQ")
-        seen["drive_enable"] = ctx.get(core.drive_enable)
+        seen["drive_enable_n"] = ctx.get(core.drive_enable_n)
 
     run(core, tb)
     # SafetyMonitor: the period that ends at strobe 1 (enable) is never counted as empty, so 3
     # empty periods are those ending at strobes 2, 3, 4: the trip records strobe 4
-    assert seen == {"fault_seq": 3 + 1, "drive_enable": 0}
+    assert seen == {"fault_seq": 3 + 1, "drive_enable_n": 1}
 
 
 def test_irq_pin_follows_strobe_and_bus_ack(core):

@@ -272,7 +272,10 @@ module {TB_NAME} (""", "\n".join(ports), ");", ("" if naive else f"""
   wire rst = raw_cycle < {RESET_CYCLES};
   // FPGA cycle numbering of the time base: 0 = first cycle after reset
   wire [63:0] cycle = raw_cycle - {RESET_CYCLES};
-  wire [{n_axes - 1}:0] enc_a, enc_b;"""]
+  wire [{n_axes - 1}:0] enc_a, enc_b;
+  // the core's drive enable pin is active low; the harness reads the enable level
+  wire drive_enable_n;
+  assign drive_enable = ~drive_enable_n;"""]
     if has_dac:
         body.append(f"""  wire [{n_dacs - 1}:0] dac_sclk, dac_sdin, dac_sync_n, dac_ldac_n;
   wire [{16 * n_axes - 1}:0] dac_code;
@@ -284,7 +287,7 @@ module {TB_NAME} (""", "\n".join(ports), ");", ("" if naive else f"""
         ".clk(clk)", ".rst(rst)", ".bus__adr(bus_adr)", ".bus__dat_w(bus_dat_w)",
         ".bus__sel(bus_sel)", ".bus__cyc(bus_cyc)", ".bus__stb(bus_stb)", ".bus__we(bus_we)",
         ".bus__dat_r(bus_dat_r)", ".bus__ack(bus_ack)", ".enc_a(enc_a)", ".enc_b(enc_b)",
-        ".enc_index(enc_index_in)", ".estop_n(estop_n)", ".drive_enable(drive_enable)", ".irq(irq)",
+        ".enc_index(enc_index_in)", ".estop_n(estop_n)", ".drive_enable_n(drive_enable_n)", ".irq(irq)",
     ]
     if has_dac:
         conns += [".dac_sclk(dac_sclk)", ".dac_sdin(dac_sdin)", ".dac_sync_n(dac_sync_n)",

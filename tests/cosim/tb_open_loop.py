@@ -86,6 +86,7 @@ async def dac_commits(dut):
     sets += [[rng.randint(-32768, 32767) for _ in range(rm.n_axes)] for _ in range(job["sets"])]
     records = []
     await tb.wait_cycle(job["start_cycle"])  # after the DAC's init sequence
+    await bus.write("TRIGGER", bus.field_value("TRIGGER", arm=1))  # drives on with the first set
     records.append({"dac": tb.dac_commands(), "stats": tb.dac_stats()})
     for cmds in sets:
         for i, c in enumerate(cmds):
@@ -106,6 +107,7 @@ async def pwm_duty(dut):
     await tb.start()
     records = []
     top = await bus.read("PWM_TOP_CYCLES")
+    await bus.write("TRIGGER", bus.field_value("TRIGGER", arm=1))  # drives on with the first set
     window = job["periods"] * 2 * top
     for cmds in job["sets"]:
         for i, c in enumerate(cmds):
