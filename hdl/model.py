@@ -61,7 +61,7 @@ from bisect import bisect_left
 from dataclasses import dataclass
 
 from deltaservo.hdl.command import APPLY_DELAY_LATENCY_CYCLES
-from deltaservo.hdl.dac import HALF_PERIODS_PER_FRAME, PU_REF_BIT, REG_DAC, frame_word
+from deltaservo.hdl.dac import PU_REF_BIT, REG_DAC, dac_timing, frame_word
 from deltaservo.hdl.dac import ADDR_ALL, RANGE_BIPOLAR_10V, REG_POWER, REG_RANGE
 from deltaservo.hdl.formats import COMMAND_BITS, COMMAND_FRAC_BITS
 from deltaservo.hdl.pwm import MUL_CYCLES_PER_CHANNEL
@@ -479,9 +479,11 @@ class ServoCoreModel:
 
     def __init__(self, n_axes: int = 3, clk_hz: int = DEFAULT_CLK_HZ, output: str = "both", *,
                  sample_rate_hz: float = DEFAULT_SAMPLE_RATE_HZ,
-                 pwm_frequency_hz: float = DEFAULT_PWM_FREQUENCY_HZ):
+                 pwm_frequency_hz: float = DEFAULT_PWM_FREQUENCY_HZ,
+                 dac_internal_reference: bool = True):
         rm = build_register_map(n_axes, clk_hz, output, sample_rate_hz=sample_rate_hz,
-                                pwm_frequency_hz=pwm_frequency_hz)
+                                pwm_frequency_hz=pwm_frequency_hz,
+                                dac_internal_reference=dac_internal_reference)
         self.regmap = rm
         self.n_axes = n = n_axes
         self._by_addr = rm.by_address()
@@ -498,6 +500,7 @@ class ServoCoreModel:
         self._m_clear_enc = ft["clear_enc_errors"].mask
         self._m_arm = ft["arm"].mask
         self._m_lock = ft["lock_watchdog"].mask
+        self._m_reinit = ft["dac_reinit"].mask if "dac_reinit" in ft else 0
         self._arm_lsb = ft["index_arm"].lsb
         self._m_enable = self._fields["CONTROL"]["enable"].mask
         fb = self._fields["BUS_ERROR"]
@@ -550,15 +553,17 @@ class ServoCoreModel:
         self._dac_ch = [min(DAC_CHANNELS, n - j * DAC_CHANNELS) for j in range(self.n_dacs)]
         self._dac_owed = [0] * self.n_dacs
         self._dac_start = [0] * self.n_dacs
-        h0 = self._sclk_div + 1
-        self._dac_idle = [1 + 2 * HALF_PERIODS_PER_FRAME * h0] * self.n_dacs
+        self._dac_reinit_owed = [0] * self.n_dacs
+        self._dac_reinit = [0] * self.n_dacs
+        self._dac_timing = dac_timing(clk_hz)
+        self._dac_power = [(1 << n_ch) - 1 | (1 << PU_REF_BIT if dac_internal_reference else 0)
+                           for n_ch in self._dac_ch]
+        self._dac_idle = [_INF] * self.n_dacs  # first cycle a start can be served
+        self._dac_pu_go = [_INF] * self.n_dacs  # cycle the init's 0 V update is served
         self.dac_updates: list[DacUpdate] = []
         self.dac_frames: list[DacFrame] = []
-        for j, n_ch in enumerate(self._dac_ch):
-            power = (1 << n_ch) - 1 | 1 << PU_REF_BIT
-            for k, word in enumerate((frame_word(REG_RANGE, ADDR_ALL, RANGE_BIPOLAR_10V),
-                                      frame_word(REG_POWER, 0, power))):
-                self.dac_frames.append(DacFrame(1 + k * HALF_PERIODS_PER_FRAME * h0, j, word))
+        for j in range(self.n_dacs):
+            self._dac_init(j, 0)
         # PWM (lazy: advanced to each change of its inputs)
         self._has_pwm = rm.has_pwm
         self._pw_tt, self._pw_T, self._pw_off = 0, 1, True
@@ -874,8 +879,11 @@ class ServoCoreModel:
         if not tmo:
             nxt = min(nxt, self._tmo_at)
         for j, owed in enumerate(self._dac_owed):
-            if self._dac_start[j]:
+            if self._dac_start[j] or self._dac_reinit[j] or self._dac_pu_go[j] == t:
                 return t
+            nxt = min(nxt, self._dac_pu_go[j])
+            if self._dac_reinit_owed[j]:
+                owed = 1
             if owed:
                 s = self._dac_idle[j]
                 if s <= t:
@@ -1025,16 +1033,26 @@ class ServoCoreModel:
         # DAC update requests: owed after an apply or the start of the safe state; a registered
         # start one clock after owed meets an idle DAC, served with the codes of its own cycle
         for j in range(self.n_dacs):
-            start = self._dac_start[j]
+            start, reinit = self._dac_start[j], self._dac_reinit[j]
             if start:
                 lo = j * DAC_CHANNELS
                 off = safe or not on_old
                 self._dac_serve(j, t, (0,) * self._dac_ch[j] if off else active_old[lo:lo + self._dac_ch[j]])
-            self._dac_start[j] = 0
-            if self._dac_owed[j] and t >= self._dac_idle[j] and not start:
+            elif reinit:
+                self._dac_init(j, t)
+            elif self._dac_pu_go[j] == t:
+                self._dac_pu_go[j] = _INF
+                self._dac_serve(j, t, (0,) * self._dac_ch[j])
+            self._dac_start[j] = self._dac_reinit[j] = 0
+            free = t >= self._dac_idle[j] and not start and not reinit
+            if self._dac_reinit_owed[j] and free:
+                self._dac_reinit[j], self._dac_reinit_owed[j] = 1, 0
+            elif self._dac_owed[j] and free:
                 self._dac_start[j], self._dac_owed[j] = 1, 0
             if applied or safe_rise:
                 self._dac_owed[j] = 1
+            if trig & self._m_reinit:
+                self._dac_reinit_owed[j] = 1
 
         self._ph = ph_n
         self.t = t = t + 1
@@ -1049,9 +1067,18 @@ class ServoCoreModel:
         self._drive_on = int(on_old or (armed_old and applied))
         self._log_safe()
 
+    def _dac_init(self, j, t):
+        """The init sequence begun in cycle t: two frames, the power-up wait, then (served at
+        ``_dac_pu_go``) the 0 V update."""
+        frame = self._dac_timing.frame_cycles(self._sclk_div)
+        self.dac_frames.append(DacFrame(t + 1, j, frame_word(REG_RANGE, ADDR_ALL, RANGE_BIPOLAR_10V)))
+        self.dac_frames.append(DacFrame(t + 1 + frame, j, frame_word(REG_POWER, 0, self._dac_power[j])))
+        self._dac_pu_go[j] = t + 2 * frame + self._dac_timing.power_up_cycles
+        self._dac_idle[j] = _INF
+
     def _dac_serve(self, j, t, codes):
-        h = self._sclk_div + 1
-        frame = HALF_PERIODS_PER_FRAME * h
+        h = self._dac_timing.half_cycles(self._sclk_div)
+        frame = self._dac_timing.frame_cycles(self._sclk_div)
         for k, code in enumerate(codes):
             self.dac_frames.append(DacFrame(t + 1 + k * frame, j, frame_word(REG_DAC, k, code)))
         ldac = t + 1 + len(codes) * frame

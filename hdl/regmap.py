@@ -284,7 +284,7 @@ def _defaults(n_axes, clk_hz, output, sample_rate_hz, pwm_frequency_hz):
     return out
 
 
-def _global_registers(n_axes, clk_hz, output, d):
+def _global_registers(n_axes, clk_hz, output, d, dac_internal_reference=True):
     has_dac, has_pwm = output in ("dac", "both"), output in ("pwm", "both")
     R, A = Register, Access
     regs = [
@@ -292,11 +292,13 @@ def _global_registers(n_axes, clk_hz, output, d):
         R("VERSION", A.RO, 16, "Register-map version.",
           (_f("minor", 0, 8, "minor version"), _f("major", 8, 8, "major version")),
           reset=(VERSION_MAJOR << 8) | VERSION_MINOR, constant=True),
-        R("CONFIG", A.RO, 6, "Build parameters.",
+        R("CONFIG", A.RO, 7, "Build parameters.",
           (_f("n_axes", 0, 4, "number of axes (1..8)"),
            _f("has_dac", 4, 1, "AD5754R outputs built"),
-           _f("has_pwm", 5, 1, "PWM outputs built")),
-          reset=n_axes | (has_dac << 4) | (has_pwm << 5), constant=True),
+           _f("has_pwm", 5, 1, "PWM outputs built"),
+           _f("dac_external_reference", 6, 1, "1 = the AD5754R internal reference stays powered down")),
+          reset=n_axes | (has_dac << 4) | (has_pwm << 5) | ((has_dac and not dac_internal_reference) << 6),
+          constant=True),
         R("CLK_HZ", A.RO, 32, "Clock frequency of the sync domain (Hz).", reset=clk_hz, constant=True),
         R("CONTROL", A.RW, 1, "Run control.",
           (_f("enable", 0, 1, "1 = sample strobe runs; 0 = timebase stopped, phase held at 0"),)),
@@ -394,12 +396,14 @@ def _pow2_at_least(n):
 
 def build_register_map(n_axes: int = 3, clk_hz: int = DEFAULT_CLK_HZ, output: str = "both", *,
                        sample_rate_hz: float = DEFAULT_SAMPLE_RATE_HZ,
-                       pwm_frequency_hz: float = DEFAULT_PWM_FREQUENCY_HZ) -> RegisterMap:
+                       pwm_frequency_hz: float = DEFAULT_PWM_FREQUENCY_HZ,
+                       dac_internal_reference: bool = True) -> RegisterMap:
     """Assign addresses and reset values for one build.
 
     ``n_axes`` 1..8; ``clk_hz`` ≥ 1 MHz (integer Hz); ``output`` one of :data:`OUTPUT_KINDS`;
     ``sample_rate_hz`` and ``pwm_frequency_hz`` set the reset values of SAMPLE_PERIOD_CYCLES and
-    PWM_TOP_CYCLES. Raises :class:`RegisterMapError` (a ValueError) naming the first bad value.
+    PWM_TOP_CYCLES; ``dac_internal_reference`` False (an external reference on REFIN) shows in
+    CONFIG. Raises :class:`RegisterMapError` (a ValueError) naming the first bad value.
     """
     _check_int("n_axes", n_axes, 1, MAX_AXES)
     _check_int("clk_hz", clk_hz, 1_000_000)
@@ -408,7 +412,9 @@ def build_register_map(n_axes: int = 3, clk_hz: int = DEFAULT_CLK_HZ, output: st
     if output not in OUTPUT_KINDS:
         raise RegisterMapError(f"output must be one of {', '.join(OUTPUT_KINDS)}, not {output!r}")
     d = _defaults(n_axes, clk_hz, output, sample_rate_hz, pwm_frequency_hz)
-    glob = _global_registers(n_axes, clk_hz, output, d)
+    if not isinstance(dac_internal_reference, bool):
+        raise RegisterMapError(f"dac_internal_reference must be True or False, not {dac_internal_reference!r}")
+    glob = _global_registers(n_axes, clk_hz, output, d, dac_internal_reference)
     axis = _axis_registers()
     stride = _pow2_at_least(len(axis))
     base = -(-len(glob) // stride) * stride

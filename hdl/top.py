@@ -40,7 +40,7 @@ from amaranth.lib.wiring import In, Out
 
 from deltaservo.hdl.bank import RegisterBank, wishbone_signature
 from deltaservo.hdl.command import CommandPath
-from deltaservo.hdl.dac import Ad5754Master
+from deltaservo.hdl.dac import Ad5754Master, check_timing, dac_timing
 from deltaservo.hdl.formats import COMMAND_BITS
 from deltaservo.hdl.pwm import CenterAlignedPwm
 from deltaservo.hdl.quadrature import QuadratureDecoder
@@ -70,13 +70,18 @@ class ServoCore(wiring.Component):
 
     def __init__(self, n_axes: int = 3, clk_hz: int = DEFAULT_CLK_HZ, output: str = "both", *,
                  sample_rate_hz: float = DEFAULT_SAMPLE_RATE_HZ,
-                 pwm_frequency_hz: float = DEFAULT_PWM_FREQUENCY_HZ):
+                 pwm_frequency_hz: float = DEFAULT_PWM_FREQUENCY_HZ,
+                 dac_internal_reference: bool = True):
         try:
             self.regmap = build_register_map(n_axes, clk_hz, output, sample_rate_hz=sample_rate_hz,
-                                             pwm_frequency_hz=pwm_frequency_hz)
+                                             pwm_frequency_hz=pwm_frequency_hz,
+                                             dac_internal_reference=dac_internal_reference)
+            if self.regmap.has_dac:
+                check_timing(dac_timing(clk_hz))
         except ValueError:
             self._MustUse__silence = True  # a rejected constructor call is not an unused design
             raise
+        self.dac_internal_reference = dac_internal_reference
         self.n_axes = n_axes
         self.n_dacs = -(-n_axes // DAC_CHANNELS) if self.regmap.has_dac else 0
         members = {
@@ -234,27 +239,38 @@ class ServoCore(wiring.Component):
     def _elaborate_dac(self, m, bank, cmd, saf, dac_busy):
         # An update is owed after every apply and when the safe state begins; it starts as soon
         # as the DAC is idle, so none is lost to a transfer (or the init sequence) in progress.
+        # A re-init (TRIGGER.dac_reinit) is owed the same way and served first.
         safe_d = Signal()
         m.d.sync += safe_d.eq(saf.safe)
+        reinit_pulse = self._field(bank.trigger, "TRIGGER", "dac_reinit")
         busy = []
         for j in range(self.n_dacs):
             n_ch = min(DAC_CHANNELS, self.n_axes - j * DAC_CHANNELS)
-            dac = Ad5754Master(n_channels=n_ch)
+            dac = Ad5754Master(n_channels=n_ch, clk_hz=self.regmap.clk_hz,
+                               internal_reference=self.dac_internal_reference)
             m.submodules[f"dac{j}"] = dac
             owed = Signal(name=f"dac{j}_owed")
+            reinit_owed = Signal(name=f"dac{j}_reinit_owed")
             # registered start keeps the DAC's own control logic off the path from busy to start;
             # an idle DAC stays idle until started, so busy sampled one clock earlier is exact
             start = Signal(name=f"dac{j}_start")
-            m.d.sync += start.eq(0)
-            with m.If(owed & ~dac.busy & ~start):
+            reinit = Signal(name=f"dac{j}_reinit")
+            m.d.sync += [start.eq(0), reinit.eq(0)]
+            free = ~dac.busy & ~start & ~reinit
+            with m.If(reinit_owed & free):
+                m.d.sync += [reinit.eq(1), reinit_owed.eq(0)]
+            with m.Elif(owed & free):
                 m.d.sync += [start.eq(1), owed.eq(0)]
             with m.If(cmd.applied | (saf.safe & ~safe_d)):
                 m.d.sync += owed.eq(1)
+            with m.If(reinit_pulse):
+                m.d.sync += reinit_owed.eq(1)
             for k in range(n_ch):  # channel k of DAC j is axis 4j + k
                 axis = j * DAC_CHANNELS + k
                 m.d.comb += dac.codes[k].eq(Mux(saf.drive_enable_n, 0, cmd.active[axis]))
             m.d.comb += [
                 dac.start.eq(start),
+                dac.reinit.eq(reinit),
                 dac.sclk_div.eq(bank.dac_sclk_div),
                 self.dac_sclk[j].eq(dac.sclk),
                 self.dac_sdin[j].eq(dac.sdin),
