@@ -159,7 +159,7 @@ class HdlModelPort:
         for axis, (a, b) in enumerate(start_pins):
             self.model.set_encoder(axis, 0, a, b, 0)
         self._dac_ptr = 0
-        self._en_ptr = 1  # the (0, 1) reset entry is the loop's starting state
+        self._en_ptr = 0  # the (0, 0) reset entry too: the drives are off until armed
 
     def read(self, address, cycle):
         return self.model.read(cycle, address)

@@ -108,7 +108,8 @@ def test_watchdog_trips_and_the_plant_gets_zero_volts_when_the_firmware_stops():
     # plant sees it from the next boundary
     trip_boundary = (stop + n_wd) * per + 1
     en = r.meta["drive_enable"]
-    assert en[:trip_boundary].all() and not en[trip_boundary:].any()
+    # off at t0 (armed at configuration, on from the first applied set, before boundary 1)
+    assert en[0] == 0 and en[1:trip_boundary].all() and not en[trip_boundary:].any()
     u = r.meta["plant_voltage_v"]
     assert np.all(u[trip_boundary:] == 0.0)
     assert np.any(u[stop * per:trip_boundary] != 0.0)  # the FPGA held the last command until then

@@ -73,6 +73,7 @@ def test_stopped_firmware_trips_the_watchdog_and_the_plant_gets_0_v(tmp_path, co
     per = 10  # plant steps per sample
     trip_boundary = (stop + wd) * per
     pv, en = cos.meta["plant_voltage_v"], cos.meta["drive_enable"]
-    assert np.all(en[:trip_boundary] == 1) and np.all(en[trip_boundary + 1:] == 0)
+    # off at t0: on from the first applied set after the arm (configuration), before boundary 1
+    assert en[0] == 0 and np.all(en[1:trip_boundary] == 1) and np.all(en[trip_boundary + 1:] == 0)
     assert np.all(pv[trip_boundary + 1:] == 0.0)
     assert np.any(pv[stop * per:trip_boundary] != 0.0)  # the last command was held until the trip

@@ -106,12 +106,13 @@ def test_dsp_deadline_misses_are_reported_by_firmware_and_fpga_and_the_late_set_
     assert pv[14 * PER + 1].tolist() == [command_to_volts(c) for c in cmds[14]]
 
 
-def test_estop_goes_safe_in_2_clocks_records_fault_seq_refuses_clear_while_pressed(
+def test_estop_goes_safe_in_2_clocks_records_fault_seq_refuses_clear_while_pressed_and_needs_a_rearm(
         cosim_sim, tmp_path, cosim_cache):
     e = 5 * P + 20_000          # pressed mid-period 5
     clear1 = 8 * P + 25_000     # still pressed: refused
     release = 10 * P + 25_000
     clear2 = 12 * P + 25_000    # accepted
+    rearm = 12 * P + 40_000     # the drives need a new arm and a fresh applied set
     st = A("STATUS")
     acts = [{"op": "estop", "cycle": e, "pressed": True},
             {"op": "read", "cycle": e + 1, "address": st},
@@ -124,7 +125,9 @@ def test_estop_goes_safe_in_2_clocks_records_fault_seq_refuses_clear_while_press
             {"op": "read", "cycle": release + 10, "address": st},
             {"op": "write", "cycle": clear2, "address": A("TRIGGER"), "value": _trigger(clear_faults=1)},
             {"op": "read", "cycle": clear2 + BUS_ACCESS_CYCLES, "address": st},
-            {"op": "read", "cycle": clear2 + 2 * BUS_ACCESS_CYCLES, "address": A("FAULT_SEQ")}]
+            {"op": "read", "cycle": clear2 + 2 * BUS_ACCESS_CYCLES, "address": A("FAULT_SEQ")},
+            {"op": "read", "cycle": clear2 + 3 * BUS_ACCESS_CYCLES, "address": A("APPLY_DELAY_CYCLES")},
+            {"op": "write", "cycle": rearm, "address": A("TRIGGER"), "value": _trigger(arm=1)}]
     sink = []
     cos = _cosim(cosim_sim, tmp_path, cosim_cache, acts)
     mod = _model(WINDOW_S, acts, sink)
@@ -139,13 +142,15 @@ def test_estop_goes_safe_in_2_clocks_records_fault_seq_refuses_clear_while_press
     assert flags(e + 1 + BUS_ACCESS_CYCLES) == (1, 0, 1)
     assert flags(clear1 + BUS_ACCESS_CYCLES) == (1, 0, 1)  # cause still present: clear refused
     assert flags(release + 10) == (1, 0, 1)                # sticky after the release
-    assert flags(clear2 + BUS_ACCESS_CYCLES) == (0, 1, 0)  # cleared once the pin is high
+    assert flags(clear2 + BUS_ACCESS_CYCLES) == (0, 0, 0)  # cleared once the pin is high; drive off
     assert r[clear2 + 2 * BUS_ACCESS_CYCLES] == e // P + 1  # SEQ of the period the e-stop hit
-    # plant: 0 V from the first boundary after the trip up to the re-enable (the clear pulse is in
-    # clear2 + WRITE_EFFECT_CYCLES, drive_enable high from the clock after), driven after
+    # plant: 0 V from the first boundary after the trip; the clear alone (and the commit of the
+    # period after it) brings nothing back; the drive is on again from 2 clocks after the apply
+    # point of period 13, the first set applied after the re-arm (applied in phase d + 1)
+    d = r[clear2 + 3 * BUS_ACCESS_CYCLES]
     en, pv = cos.meta["drive_enable"], cos.meta["plant_voltage_v"]
-    off, on = -(-(e + 2) // STEP), -(-(clear2 + WRITE_EFFECT_CYCLES + 1) // STEP)
-    assert np.all(en[:off] == 1) and np.all(en[off:on] == 0) and np.all(en[on:] == 1)
+    off, on = -(-(e + 2) // STEP), -(-(13 * P + d + 2) // STEP)
+    assert en[0] == 0 and np.all(en[1:off] == 1) and np.all(en[off:on] == 0) and np.all(en[on:] == 1)
     assert np.all(pv[off:on] == 0.0)
     assert np.any(pv[on:] != 0.0) and np.any(pv[:off] != 0.0)
     assert cos.meta["fpga_faults"]["fault_watchdog"] == 0  # commits went on while safe

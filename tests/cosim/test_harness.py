@@ -8,7 +8,7 @@ pulse t -> applied t + 2; the pulse WRITE_EFFECT_CYCLES after the TRIGGER write)
 
 import pytest
 
-from deltaservo.hdl.dac import start_to_ldac_cycles
+from deltaservo.hdl.dac import init_cycles, init_ldac_cycle, start_to_ldac_cycles
 from deltaservo.hdl.regmap import WRITE_EFFECT_CYCLES
 from deltaservo.sim.cosim.build import BuildConfig, build
 
@@ -21,16 +21,18 @@ def icarus_dac(cosim_cache):
 
 
 def test_dac_receiver_shows_each_committed_set_after_one_ldac_at_the_documented_cycle(icarus_dac, tmp_path):
-    res = icarus_dac.run("tb_open_loop", tmp_path, {"seed": 7, "sets": 4, "start_cycle": 200,
+    res = icarus_dac.run("tb_open_loop", tmp_path, {"seed": 7, "sets": 4, "start_cycle": init_cycles(3, 0) + 20,
                                                    "settle_cycles": 300}, testcase="dac_commits")
     first, *recs = res["records"]
-    # after reset: the two init frames (range, power-up), no LDAC, outputs at the 0 code
+    # after reset: the two init frames (range, power-up), the power-up wait, then 0 V on every
+    # channel with one LDAC
     assert first["dac"] == [0, 0, 0]
-    assert first["stats"] == {"ldac_count": 0, "ldac_cycle": 0, "frames": 2, "bad_frames": 0}
+    assert first["stats"] == {"ldac_count": 1, "ldac_cycle": init_ldac_cycle(3, 0), "frames": 2 + 3,
+                              "bad_frames": 0}
     for i, r in enumerate(recs, start=1):
         assert r["dac"] == r["commands"]
-        assert r["stats"]["ldac_count"] == i
-        assert r["stats"]["frames"] == 2 + 3 * i and r["stats"]["bad_frames"] == 0
+        assert r["stats"]["ldac_count"] == 1 + i
+        assert r["stats"]["frames"] == 5 + 3 * i and r["stats"]["bad_frames"] == 0
         # TRIGGER write in n -> pulse n + WRITE_EFFECT_CYCLES = p -> applied p + 2 -> DAC start p + 4
         assert r["stats"]["ldac_cycle"] == r["commit_cycle"] + WRITE_EFFECT_CYCLES + 4 + start_to_ldac_cycles(3, 0)
 
