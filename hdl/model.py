@@ -480,7 +480,7 @@ class ServoCoreModel:
     def __init__(self, n_axes: int = 3, clk_hz: int = DEFAULT_CLK_HZ, output: str = "both", *,
                  sample_rate_hz: float = DEFAULT_SAMPLE_RATE_HZ,
                  pwm_frequency_hz: float = DEFAULT_PWM_FREQUENCY_HZ,
-                 dac_internal_reference: bool = True):
+                 dac_internal_reference: bool = True, estop_filter_cycles: int = 0):
         rm = build_register_map(n_axes, clk_hz, output, sample_rate_hz=sample_rate_hz,
                                 pwm_frequency_hz=pwm_frequency_hz,
                                 dac_internal_reference=dac_internal_reference)
@@ -540,7 +540,9 @@ class ServoCoreModel:
         self._applied, self._applied_seq, self._late = 0, 0, 0
         # safety
         self._missed, self._fed, self._fwd, self._fes, self._fault_seq, self._safe_d = 0, 1, 0, 0, 0, 0
-        self._estop_ev = []  # (synchronised cycle, level)
+        self._estop_ev = []  # (cycle, level) of the e-stop cause's input: synchronised, filtered
+        self._estop_raw = []  # (synchronised cycle, level)
+        self._estop_filter = estop_filter_cycles
         self._estop_ptr = 0
         self._estop_sync = 1
         self._estop_last_raw = -1
@@ -622,12 +624,27 @@ class ServoCoreModel:
     def set_estop(self, cycle: int, estop_n: int) -> None:
         """Raw ``estop_n`` pin level (active low) from ``cycle`` (>= :attr:`now`) on."""
         self._check_cycle("estop", cycle, max(self.now, self._estop_last_raw))
-        ev = self._estop_ev
+        raw = self._estop_raw
         c = cycle + SYNC_STAGES
-        if ev and ev[-1][0] == c:
-            ev.pop()
-        ev.append((c, estop_n & 1))
+        if raw and raw[-1][0] == c:
+            raw.pop()
+        raw.append((c, estop_n & 1))
         self._estop_last_raw = cycle
+        if self._estop_filter < 2:
+            self._estop_ev = raw
+        else:  # a low run counts from its N-th clock; shorter runs vanish (the consumed prefix stays)
+            n_f, ev, level, since = self._estop_filter, [], 1, 0
+            for at, v in raw:
+                if v == level:
+                    continue
+                if v == 0:
+                    since = at
+                elif at - since >= n_f:
+                    ev += [(since + n_f - 1, 0), (at, 1)]
+                level = v
+            if level == 0:
+                ev.append((since + n_f - 1, 0))
+            self._estop_ev = ev
         self._nxt = None
 
     def _bus_request(self, cycle):

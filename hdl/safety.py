@@ -107,10 +107,14 @@ class SafetyMonitor(wiring.Component):
         The N in force in cycle 0 (the bank's reset value).
     watchdog_timeout_init : int 1..2**24 - 1
         T loaded at reset (the bank's WATCHDOG_TIMEOUT_CYCLES reset value).
+    estop_filter_cycles : int 0..65535, default 0 (off)
+        N >= 2: the synchronised e-stop must read low for N consecutive clocks before it
+        counts (``safe`` then ``ESTOP_RESPONSE_CYCLES + N - 1`` cycles after the first clock
+        whose edge samples the pin low); a shorter low pulse is ignored. 0 and 1: no filter.
     """
 
     def __init__(self, *, lookahead=False, watchdog_strobes_init=DEFAULT_WATCHDOG_STROBES,
-                 watchdog_timeout_init=1_000_000):
+                 watchdog_timeout_init=1_000_000, estop_filter_cycles=0):
         if not isinstance(lookahead, bool):
             self._MustUse__silence = True  # a rejected instance is not an unused design
             raise SafetyParameterError(f"lookahead must be True or False, not {lookahead!r}")
@@ -125,6 +129,12 @@ class SafetyMonitor(wiring.Component):
             self._MustUse__silence = True
             raise SafetyParameterError(
                 f"watchdog_timeout_init must be an integer in 1..{t_max}, not {watchdog_timeout_init!r}")
+        if isinstance(estop_filter_cycles, bool) or not isinstance(estop_filter_cycles, int) \
+                or not 0 <= estop_filter_cycles <= _U16_MAX:
+            self._MustUse__silence = True
+            raise SafetyParameterError(
+                f"estop_filter_cycles must be an integer in 0..65535, not {estop_filter_cycles!r}")
+        self.estop_filter_cycles = estop_filter_cycles
         self.lookahead = lookahead
         self._wd_init = watchdog_strobes_init
         self._tmo_init = watchdog_timeout_init
@@ -228,7 +238,20 @@ class SafetyMonitor(wiring.Component):
             m.d.comb += tmo_next.eq(kept_eq(m, "tmo_rem_le1", rem[1:], 0))
         m.d.sync += tmo_cause.eq(tmo_next)
 
-        estop_cause = ~estop_n_sync
+        if self.estop_filter_cycles >= 2:
+            # run: consecutive synchronised-low clocks up to this one, saturating at N
+            n_f = self.estop_filter_cycles
+            run = Signal(range(n_f + 1))
+            estop_cause = Signal()
+            with m.If(estop_s1):
+                m.d.sync += run.eq(0)
+            with m.Elif(run != n_f):
+                m.d.sync += run.eq(run + 1)
+            estop_cause_next = ~estop_s1 & (run >= n_f - 1)
+            m.d.sync += estop_cause.eq(estop_cause_next)
+        else:
+            estop_cause = ~estop_n_sync
+            estop_cause_next = ~estop_s1
         any_cause_wd = wd_cause | tmo_cause
 
         any_fault = self.fault_watchdog | self.fault_estop
@@ -242,7 +265,7 @@ class SafetyMonitor(wiring.Component):
 
         # safe, armed and the drive enable pin: flip-flops loaded from next values, so the pin
         # falls in the same cycle as safe rises and never glitches
-        safe_next = fwd_next | fes_next | wd_cause_next | tmo_next | ~estop_s1
+        safe_next = fwd_next | fes_next | wd_cause_next | tmo_next | estop_cause_next
         armed_next = ~safe_next & (self.armed | self.arm)
         on_next = ~safe_next & (~self.drive_enable_n | (self.armed & self.applied))
         m.d.sync += [self.safe.eq(safe_next), self.armed.eq(armed_next),

@@ -59,7 +59,11 @@ class ServoCore(wiring.Component):
     """Top level: ``n_axes`` (1..8) encoder inputs, command outputs ``output`` ("dac", "pwm",
     "both"), Wishbone slave. ``clk_hz`` (integer Hz, ≥ 1 MHz) sets CLK_HZ and the reset values
     of SAMPLE_PERIOD_CYCLES (``sample_rate_hz``), PWM_TOP_CYCLES (``pwm_frequency_hz``) and
-    DAC_SCLK_DIV (SCLK ≤ 30 MHz). Bad parameters raise ValueError naming the value.
+    DAC_SCLK_DIV (SCLK ≤ 30 MHz). ``dac_internal_reference`` False: an external reference on
+    REFIN (the AD5754R's internal one stays powered down); ``estop_filter_cycles`` N >= 2: the
+    e-stop pin must read low for N consecutive clocks (off by default, see
+    :class:`~deltaservo.hdl.safety.SafetyMonitor`). Bad parameters raise ValueError naming the
+    value.
 
     Latencies: strobe -> snapshot readable and irq high: 1 clock. Bus: one wait state, ack and
     data 2 clocks after the request, a write in its register 2 clocks after it
@@ -71,7 +75,7 @@ class ServoCore(wiring.Component):
     def __init__(self, n_axes: int = 3, clk_hz: int = DEFAULT_CLK_HZ, output: str = "both", *,
                  sample_rate_hz: float = DEFAULT_SAMPLE_RATE_HZ,
                  pwm_frequency_hz: float = DEFAULT_PWM_FREQUENCY_HZ,
-                 dac_internal_reference: bool = True):
+                 dac_internal_reference: bool = True, estop_filter_cycles: int = 0):
         try:
             self.regmap = build_register_map(n_axes, clk_hz, output, sample_rate_hz=sample_rate_hz,
                                              pwm_frequency_hz=pwm_frequency_hz,
@@ -81,7 +85,12 @@ class ServoCore(wiring.Component):
         except ValueError:
             self._MustUse__silence = True  # a rejected constructor call is not an unused design
             raise
+        if isinstance(estop_filter_cycles, bool) or not isinstance(estop_filter_cycles, int) \
+                or not 0 <= estop_filter_cycles <= 0xFFFF:
+            self._MustUse__silence = True
+            raise ValueError(f"estop_filter_cycles must be an integer in 0..65535, not {estop_filter_cycles!r}")
         self.dac_internal_reference = dac_internal_reference
+        self.estop_filter_cycles = estop_filter_cycles
         self.n_axes = n_axes
         self.n_dacs = -(-n_axes // DAC_CHANNELS) if self.regmap.has_dac else 0
         members = {
@@ -117,7 +126,8 @@ class ServoCore(wiring.Component):
         m.submodules.command = cmd = CommandPath(n, lookahead=True)
         m.submodules.safety = saf = SafetyMonitor(
             lookahead=True, watchdog_strobes_init=rm.definition("WATCHDOG_STROBES").reset,
-            watchdog_timeout_init=rm.definition("WATCHDOG_TIMEOUT_CYCLES").reset)
+            watchdog_timeout_init=rm.definition("WATCHDOG_TIMEOUT_CYCLES").reset,
+            estop_filter_cycles=self.estop_filter_cycles)
         decs = []
         for i in range(n):
             dec = QuadratureDecoder()

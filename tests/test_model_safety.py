@@ -149,3 +149,23 @@ def test_random_arm_commit_fault_clear_lock_and_reinit_traffic_matches_amaranth(
     compare(core, model, st, c + 500)
     ons = sum(1 for _, v in model.drive_enable_changes if v)
     assert ons >= 3  # the scenario armed and dropped the drive several times
+
+
+def test_estop_filter_in_the_core_and_the_model_agree_on_random_pulses():
+    rng = random.Random(77)
+    core = ServoCore(n_axes=3, output="dac", estop_filter_cycles=6)
+    model = ServoCoreModel(n_axes=3, output="dac", estop_filter_cycles=6)
+    st = Stimulus(core.regmap)
+    c = st.write(1, "WATCHDOG_STROBES", 0)
+    level, t = 1, c + 10
+    while t < 3000:
+        t += rng.choice([1, 2, 4, 5, 6, 7, 30])
+        level ^= 1
+        st.estop(t, level)
+    for k in range(40):  # bus actions in cycle order
+        if rng.random() < 0.2:
+            st.pulse(100 + 75 * k, "clear_faults")
+        else:
+            st.read(100 + 75 * k, "STATUS")
+    reads, _ = compare(core, model, st, 3200)
+    assert any(_bits(core.regmap, "STATUS", v, "fault_estop")[0] for _, _, v in reads)

@@ -365,3 +365,23 @@ def test_random_stimulus_with_arm_and_clock_watchdog_matches_the_cycle_model():
 def test_watchdog_timeout_init_out_of_range_is_a_one_line_error():
     with pytest.raises(ValueError, match=r"^watchdog_timeout_init must be an integer in 1..16777215, not 0$"):
         SafetyMonitor(watchdog_timeout_init=0)
+
+
+@pytest.mark.parametrize("n_filter", [2, 4])
+def test_estop_filter_ignores_low_pulses_shorter_than_n_and_trips_on_n(n_filter):
+    def stimulus(c):
+        short = 10 <= c < 10 + n_filter - 1   # one clock too short
+        long_ = 40 <= c < 40 + n_filter       # exactly N
+        return {"estop_n": int(not (short or long_))}
+
+    dut = SafetyMonitor(watchdog_timeout_init=LONG_TIMEOUT, estop_filter_cycles=n_filter)
+    defaults = {"applied": 0, "clear": 0, "watchdog_strobes": 0, "arm": 0, "watchdog_timeout_cycles": LONG_TIMEOUT}
+    trace = run_trace(dut, 80, lambda c: defaults | timebase_inputs(c) | stimulus(c),
+                      lambda ctx: sample(ctx, dut, OUTPUTS))
+    assert all(trace[c]["safe"] == 0 for c in range(40))
+    assert first(trace, "safe") == 40 + ESTOP_RESPONSE_CYCLES + n_filter - 1
+
+
+def test_estop_filter_cycles_out_of_range_is_a_one_line_error():
+    with pytest.raises(ValueError, match=r"^estop_filter_cycles must be an integer in 0..65535, not -1$"):
+        SafetyMonitor(estop_filter_cycles=-1)
