@@ -480,7 +480,8 @@ class ServoCoreModel:
     def __init__(self, n_axes: int = 3, clk_hz: int = DEFAULT_CLK_HZ, output: str = "both", *,
                  sample_rate_hz: float = DEFAULT_SAMPLE_RATE_HZ,
                  pwm_frequency_hz: float = DEFAULT_PWM_FREQUENCY_HZ,
-                 dac_internal_reference: bool = True, estop_filter_cycles: int = 0):
+                 dac_internal_reference: bool = True, estop_filter_cycles: int = 0,
+                 pwm_active_low: int = 0):
         rm = build_register_map(n_axes, clk_hz, output, sample_rate_hz=sample_rate_hz,
                                 pwm_frequency_hz=pwm_frequency_hz,
                                 dac_internal_reference=dac_internal_reference)
@@ -543,6 +544,7 @@ class ServoCoreModel:
         self._estop_ev = []  # (cycle, level) of the e-stop cause's input: synchronised, filtered
         self._estop_raw = []  # (synchronised cycle, level)
         self._estop_filter = estop_filter_cycles
+        self._pwm_inv = pwm_active_low
         self._estop_ptr = 0
         self._estop_sync = 1
         self._estop_last_raw = -1
@@ -1145,7 +1147,8 @@ class ServoCoreModel:
         safe_ch = [(c, 1 - v) for c, v in self.drive_enable_changes]
         cfg = self._pwm_config_changes
         fm = self._fields["PWM_CONFIG"]
-        out = [(0, 0, 0, 0)]
+        inv = self._pwm_inv
+        out = [(0, inv, inv, 0)]
         h_prev = [0] * n
         dt = [0] * n
         blocked = 1
@@ -1154,7 +1157,7 @@ class ServoCoreModel:
         p0 = 0
         safe = 0
         cfgv = cfg[0][1]
-        pins = (0, 0, 0)
+        pins = (inv, inv, 0)
         for t in range(end - 1):
             if li + 1 < len(loads) and loads[li + 1].cycle == t:
                 li += 1
@@ -1188,6 +1191,7 @@ class ServoCoreModel:
                 blocked = 1
             elif boundary:
                 blocked = 0
+            hw, lw = hw ^ inv, lw ^ inv
             if (hw, lw, dw) != pins:
                 pins = (hw, lw, dw)
                 out.append((t + 1, hw, lw, dw))

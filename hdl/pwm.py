@@ -38,6 +38,10 @@ class CenterAlignedPwm(wiring.Component):
     Parameters
     ----------
     n_channels : int, 1..16
+    active_low : int, bit mask, default 0
+        Bit i set: the pair ``pwm_h[i]``, ``pwm_l[i]`` is active low (gate drivers that switch on
+        a low input): both pins read 1 when off, also through reset and in the safe state, and
+        every level below is inverted on them. ``dir`` keeps its polarity.
 
     Inputs
     ------
@@ -61,7 +65,8 @@ class CenterAlignedPwm(wiring.Component):
     Outputs
     -------
     pwm_h, pwm_l, dir : Out(n_channels)
-        Registered pins, reset 0 (low until the first computed period).
+        Registered pins, reset off (0, or 1 for an ``active_low`` pair) until the first computed
+        period.
     period_start : Out(1)
         High in the first clock of each period as seen on the pins (the clock the new compares
         first show), reset 0.
@@ -88,12 +93,18 @@ class CenterAlignedPwm(wiring.Component):
     loads have 4 LUT levels.
     """
 
-    def __init__(self, n_channels=3):
+    def __init__(self, n_channels=3, *, active_low=0):
         if isinstance(n_channels, bool) or not isinstance(n_channels, int) \
                 or not 1 <= n_channels <= _MAX_CHANNELS:
             self._MustUse__silence = True  # a rejected instance is not an unused design
             raise PwmConfigError(f"n_channels must be an integer in 1..{_MAX_CHANNELS}, not {n_channels!r}")
+        if isinstance(active_low, bool) or not isinstance(active_low, int) \
+                or not 0 <= active_low < (1 << n_channels):
+            self._MustUse__silence = True
+            raise PwmConfigError(
+                f"active_low must be a bit mask in 0..{(1 << n_channels) - 1}, not {active_low!r}")
         self.n_channels = n_channels
+        self.active_low = active_low
         #: smallest top_cycles with a fresh compare set every period
         self.min_top_cycles = min_top_cycles(n_channels)
         super().__init__({
@@ -102,8 +113,8 @@ class CenterAlignedPwm(wiring.Component):
             "mode": In(1),
             "deadtime_cycles": In(8),
             "safe": In(1),
-            "pwm_h": Out(n_channels),
-            "pwm_l": Out(n_channels),
+            "pwm_h": Out(n_channels, init=active_low),
+            "pwm_l": Out(n_channels, init=active_low),
             "dir": Out(n_channels),
             "period_start": Out(1),
         })
@@ -263,10 +274,12 @@ class CenterAlignedPwm(wiring.Component):
             m.d.sync += [hq.eq(h), dt.eq(dt_next)]
             # dt_next == 0 without the decrementer's carry chain
             quiet = Mux(h != hq, self.deadtime_cycles == 0, dt[1:] == 0)
+            inv = self.active_low >> i & 1  # the pair's off level
             with m.If(self.mode):
-                m.d.sync += [self.pwm_h[i].eq(gate & h & quiet), self.pwm_l[i].eq(gate & ~h & quiet)]
+                m.d.sync += [self.pwm_h[i].eq((gate & h & quiet) ^ inv),
+                             self.pwm_l[i].eq((gate & ~h & quiet) ^ inv)]
             with m.Else():
-                m.d.sync += [self.pwm_h[i].eq(gate & h), self.pwm_l[i].eq(0)]
+                m.d.sync += [self.pwm_h[i].eq((gate & h) ^ inv), self.pwm_l[i].eq(inv)]
             m.d.sync += self.dir[i].eq(gate & sign[i])
 
         return m

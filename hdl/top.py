@@ -62,7 +62,8 @@ class ServoCore(wiring.Component):
     DAC_SCLK_DIV (SCLK ≤ 30 MHz). ``dac_internal_reference`` False: an external reference on
     REFIN (the AD5754R's internal one stays powered down); ``estop_filter_cycles`` N >= 2: the
     e-stop pin must read low for N consecutive clocks (off by default, see
-    :class:`~deltaservo.hdl.safety.SafetyMonitor`). Bad parameters raise ValueError naming the
+    :class:`~deltaservo.hdl.safety.SafetyMonitor`); ``pwm_active_low`` bit i: the PWM pair of axis
+    i is active low (off = 1, see :class:`~deltaservo.hdl.pwm.CenterAlignedPwm`). Bad parameters raise ValueError naming the
     value.
 
     Latencies: strobe -> snapshot readable and irq high: 1 clock. Bus: one wait state, ack and
@@ -75,7 +76,8 @@ class ServoCore(wiring.Component):
     def __init__(self, n_axes: int = 3, clk_hz: int = DEFAULT_CLK_HZ, output: str = "both", *,
                  sample_rate_hz: float = DEFAULT_SAMPLE_RATE_HZ,
                  pwm_frequency_hz: float = DEFAULT_PWM_FREQUENCY_HZ,
-                 dac_internal_reference: bool = True, estop_filter_cycles: int = 0):
+                 dac_internal_reference: bool = True, estop_filter_cycles: int = 0,
+                 pwm_active_low: int = 0):
         try:
             self.regmap = build_register_map(n_axes, clk_hz, output, sample_rate_hz=sample_rate_hz,
                                              pwm_frequency_hz=pwm_frequency_hz,
@@ -89,8 +91,13 @@ class ServoCore(wiring.Component):
                 or not 0 <= estop_filter_cycles <= 0xFFFF:
             self._MustUse__silence = True
             raise ValueError(f"estop_filter_cycles must be an integer in 0..65535, not {estop_filter_cycles!r}")
+        if isinstance(pwm_active_low, bool) or not isinstance(pwm_active_low, int) \
+                or not 0 <= pwm_active_low < (1 << n_axes):
+            self._MustUse__silence = True
+            raise ValueError(f"pwm_active_low must be a bit mask in 0..{(1 << n_axes) - 1}, not {pwm_active_low!r}")
         self.dac_internal_reference = dac_internal_reference
         self.estop_filter_cycles = estop_filter_cycles
+        self.pwm_active_low = pwm_active_low
         self.n_axes = n_axes
         self.n_dacs = -(-n_axes // DAC_CHANNELS) if self.regmap.has_dac else 0
         members = {
@@ -108,7 +115,8 @@ class ServoCore(wiring.Component):
                 "dac_ldac_n": Out(self.n_dacs, init=(1 << self.n_dacs) - 1),
             }
         if self.regmap.has_pwm:
-            members |= {"pwm_h": Out(n_axes), "pwm_l": Out(n_axes), "pwm_dir": Out(n_axes)}
+            members |= {"pwm_h": Out(n_axes, init=pwm_active_low), "pwm_l": Out(n_axes, init=pwm_active_low),
+                        "pwm_dir": Out(n_axes)}
         members |= {"drive_enable_n": Out(1, init=1), "irq": Out(1)}
         super().__init__(members)
 
@@ -233,7 +241,7 @@ class ServoCore(wiring.Component):
         if rm.has_dac:
             self._elaborate_dac(m, bank, cmd, saf, dac_busy)
         if rm.has_pwm:
-            m.submodules.pwm = pwm = CenterAlignedPwm(n_channels=n)
+            m.submodules.pwm = pwm = CenterAlignedPwm(n_channels=n, active_low=self.pwm_active_low)
             m.d.comb += [
                 pwm.top_cycles.eq(bank.pwm_top_cycles),
                 pwm.duty.eq(cmd.active),

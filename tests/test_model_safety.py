@@ -169,3 +169,21 @@ def test_estop_filter_in_the_core_and_the_model_agree_on_random_pulses():
             st.read(100 + 75 * k, "STATUS")
     reads, _ = compare(core, model, st, 3200)
     assert any(_bits(core.regmap, "STATUS", v, "fault_estop")[0] for _, _, v in reads)
+
+
+def test_active_low_pwm_pairs_in_the_core_and_the_model_agree_pin_for_pin():
+    core = ServoCore(n_axes=3, output="pwm", pwm_active_low=0b110)
+    model = ServoCoreModel(n_axes=3, output="pwm", pwm_active_low=0b110)
+    st = Stimulus(core.regmap)
+    c = st.write(1, "WATCHDOG_STROBES", 0)
+    c = st.write(c + 3, "PWM_TOP_CYCLES", 280)
+    c = st.write(c + 3, "PWM_CONFIG", 1 | 6 << 8)  # complementary, 6 clocks dead time
+    c = st.pulse(c + 3, "arm")
+    c = _commit(st, c + 3, [9000, -15000, 30000])
+    st.estop(c + 5000, 0)  # the first period at the new top starts within 2500 clocks
+    st.estop(c + 5100, 1)
+    compare(core, model, st, c + 6000)
+    pins = model.pwm_pins(c + 6000)
+    assert pins[0] == (0, 0b110, 0b110, 0)  # off levels from reset
+    assert any((h & 0b110) != 0b110 for _, h, _, _ in pins)  # the active-low pairs switched
+    assert pins[-1][1:3] == (0b110, 0b110)  # and are off after the e-stop

@@ -228,3 +228,28 @@ def test_constructor_rejects_bad_channel_counts_naming_the_value(bad):
     with pytest.raises(PwmConfigError, match=r"^n_channels must be an integer in 1\.\.16, not "):
         CenterAlignedPwm(bad)
     assert issubclass(PwmConfigError, ValueError)
+
+
+def test_an_active_low_pair_is_the_inverse_of_the_active_high_pair_and_off_high_in_reset_and_safe():
+    def stim(cycle):
+        out = {"top_cycles": 300, "duty": [12000, 12000, -20000], "mode": 1, "deadtime_cycles": 4}
+        if cycle == 0:
+            return out
+        return {"safe": int(2500 <= cycle < 2600)}
+
+    def run(mask):
+        dut = CenterAlignedPwm(3, active_low=mask)
+        return run_trace(dut, 3400, stim, lambda ctx: tuple(ctx.get(getattr(dut, n)) for n in PINS),
+                         clock_period_s=20e-9)
+
+    high, low = run(0), run(0b101)
+    assert low[0][:2] == (0b101, 0b101)  # off = 1 on the active-low pairs from reset
+    assert all(lo[0] == hi[0] ^ 0b101 and lo[1] == hi[1] ^ 0b101 and lo[2:] == hi[2:]
+               for hi, lo in zip(high, low))
+    assert any(hi[0] & 1 for hi in high[:2500])  # the pair did switch
+    assert all(lo[0] == lo[1] == 0b101 for lo in low[2502:2600])  # safe: every pair off
+
+
+def test_active_low_mask_wider_than_the_channels_is_a_one_line_error():
+    with pytest.raises(PwmConfigError, match=r"^active_low must be a bit mask in 0..7, not 8$"):
+        CenterAlignedPwm(3, active_low=8)
