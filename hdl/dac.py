@@ -3,7 +3,7 @@ then one shift of every channel and one LDAC per ``start``; timing from the data
 
 import math
 
-from amaranth import Module, Mux, Signal, signed
+from amaranth import Cat, Module, Mux, Signal, signed
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -70,6 +70,29 @@ PU_REF_BIT = 4
 _MAX_CHANNELS = 4
 
 
+# Maximal-length Fibonacci LFSR taps (1-based bit numbers, XAPP052) for the power-up wait: a
+# count that costs one XOR instead of an adder; its end is one compare with a build-time state.
+_LFSR_TAPS = {3: (3, 2), 4: (4, 3), 5: (5, 3), 6: (6, 5), 7: (7, 6), 8: (8, 6, 5, 4), 9: (9, 5),
+              10: (10, 7), 11: (11, 9), 12: (12, 6, 4, 1), 13: (13, 4, 3, 1), 14: (14, 5, 3, 1),
+              15: (15, 14), 16: (16, 15, 13, 4), 17: (17, 14), 18: (18, 11), 19: (19, 6, 2, 1),
+              20: (20, 17), 21: (21, 19), 22: (22, 21), 23: (23, 18), 24: (24, 23, 22, 17)}
+
+
+def _lfsr_bits(count):
+    """Width of an LFSR whose period (2^n - 1) exceeds ``count`` steps."""
+    n = max(3, count.bit_length() + 1)
+    if n not in _LFSR_TAPS:
+        raise DacConfigError(f"power-up wait of {count} clocks needs a wider LFSR than 24 bits")
+    return n
+
+
+def _lfsr_step(state, n):
+    fb = 0
+    for tap in _LFSR_TAPS[n]:
+        fb ^= state >> (tap - 1) & 1
+    return (state << 1 | fb) & ((1 << n) - 1)
+
+
 class DacConfigError(ValueError):
     """A constructor argument of :class:`Ad5754Master` that the AD5754R cannot take."""
 
@@ -88,20 +111,22 @@ class DacTiming:
 
     ``div_min``: the smallest SCLK half period ``H - 1`` that meets t1..t5, t7, t8 and t11, so a
     DAC_SCLK_DIV below it runs at ``div_min`` (every register value is allowed);
-    ``gap_extra_cycles`` (E): clocks added to the 2·H clocks SYNC is high after each frame, so
-    SYNC stays high >= t6 between frames and >= t9, t10 before LDAC falls;
+    ``gap_extra_halves`` (G): SCLK half periods added to the 2 that SYNC is high after each
+    frame (SCLK high, no edge), so SYNC stays high ``(2 + G)·H`` >= t6 between frames and >= t9,
+    t10 before LDAC falls; a frame is ``(50 + G)·H`` clocks;
     ``power_up_cycles`` (W): the wait after the power-up frame before the first update.
     """
 
-    def __init__(self, clk_hz, gap_extra_cycles=None):
+    def __init__(self, clk_hz, gap_extra_halves=None):
         t = {k: v for k, (v, _) in TABLE4_MIN_NS.items()}
         self.clk_hz = clk_hz
         h_min = max(1, -(-_cycles(t["t1"], clk_hz) // 2),
                     *(_cycles(t[k], clk_hz) for k in ("t2", "t3", "t4", "t5", "t7", "t8", "t11")))
         self.div_min = h_min - 1
-        if gap_extra_cycles is None:
-            gap_extra_cycles = max(0, max(_cycles(t[k], clk_hz) for k in ("t6", "t9", "t10")) - 2)
-        self.gap_extra_cycles = gap_extra_cycles
+        if gap_extra_halves is None:  # enough at the shortest H, so at every H
+            gap = max(_cycles(t[k], clk_hz) for k in ("t6", "t9", "t10"))
+            gap_extra_halves = max(0, -(-gap // h_min) - 2)
+        self.gap_extra_halves = gap_extra_halves
         self.power_up_cycles = max(1, _cycles(POWER_UP_NS, clk_hz))
 
     def half_cycles(self, sclk_div):
@@ -110,20 +135,20 @@ class DacTiming:
 
     def frame_cycles(self, sclk_div):
         """Clocks from one frame's SYNC fall to the next frame's (or to LDAC falling)."""
-        return HALF_PERIODS_PER_FRAME * self.half_cycles(sclk_div) + self.gap_extra_cycles
+        return (HALF_PERIODS_PER_FRAME + self.gap_extra_halves) * self.half_cycles(sclk_div)
 
     def pin_times_ns(self, sclk_div):
         """Each Table 4 quantity as the pins show it at ``sclk_div``, in ns."""
         h = self.half_cycles(sclk_div)
         ns = 1e9 / self.clk_hz
-        gap = (2 * h + self.gap_extra_cycles) * ns
+        gap = (2 + self.gap_extra_halves) * h * ns
         return {"t1": 2 * h * ns, "t2": h * ns, "t3": h * ns, "t4": h * ns, "t5": h * ns,
                 "t6": gap, "t7": h * ns, "t8": h * ns, "t9": gap, "t10": gap, "t11": h * ns}
 
 
-def dac_timing(clk_hz=DEFAULT_CLK_HZ, gap_extra_cycles=None) -> DacTiming:
+def dac_timing(clk_hz=DEFAULT_CLK_HZ, gap_extra_halves=None) -> DacTiming:
     """The master's timing at ``clk_hz`` (see :class:`DacTiming`)."""
-    return DacTiming(clk_hz, gap_extra_cycles)
+    return DacTiming(clk_hz, gap_extra_halves)
 
 
 def check_timing(timing: DacTiming, sclk_divs=range(256)) -> None:
@@ -186,8 +211,8 @@ class Ad5754Master(wiring.Component):
     internal_reference : bool
         Also power up the internal reference (power control bit PUref, D4). False when an
         external reference drives REFIN (PUref stays 0).
-    gap_extra_cycles : int or None
-        Override of E (tests only: a too-small value raises :class:`DacTimingError`).
+    gap_extra_halves : int or None
+        Override of G (tests only: a too-small value raises :class:`DacTimingError`).
 
     Inputs
     ------
@@ -213,9 +238,9 @@ class Ad5754Master(wiring.Component):
         Serial data, MSB first.
     sync_n : Out(1), reset 1
         Low for each 24-bit frame: H clocks before the first falling SCLK edge to H clocks after
-        the 24th; then high for at least ``2·H + E`` clocks.
+        the 24th; then high for at least ``(2 + G)·H`` clocks.
     ldac_n : Out(1), reset 1
-        Low for H clocks, ``2·H + E`` clocks after SYNC rose at the end of an update's last
+        Low for H clocks, ``(2 + G)·H`` clocks after SYNC rose at the end of an update's last
         frame, so every channel's output changes at once. Init frames end without LDAC.
     busy : Out(1), reset 1
         1 while the init sequence (with its 0 V update) or an update runs.
@@ -235,7 +260,7 @@ class Ad5754Master(wiring.Component):
     Latency
     -------
     With ``start`` in cycle 0, ``sync_n`` falls in cycle 1, ``ldac_n`` is low from cycle
-    ``1 + n_channels·(50·H + E)`` (= ``start_to_ldac_cycles``) for H clocks; ``done`` and the
+    ``1 + n_channels·(50 + G)·H`` (= ``start_to_ldac_cycles``) for H clocks; ``done`` and the
     next possible start come H clocks later.
 
     Every clock enable is a function of flip-flops only (UP5K Fmax): the divider tick, the state
@@ -243,7 +268,7 @@ class Ad5754Master(wiring.Component):
     """
 
     def __init__(self, n_channels=4, *, clk_hz=DEFAULT_CLK_HZ, internal_reference=True,
-                 gap_extra_cycles=None):
+                 gap_extra_halves=None):
         if isinstance(n_channels, bool) or not isinstance(n_channels, int) \
                 or not 1 <= n_channels <= _MAX_CHANNELS:
             self._MustUse__silence = True  # a rejected instance is not an unused design
@@ -254,7 +279,7 @@ class Ad5754Master(wiring.Component):
         if isinstance(clk_hz, bool) or not isinstance(clk_hz, int) or clk_hz < 1:
             self._MustUse__silence = True
             raise DacConfigError(f"clk_hz must be a positive integer, not {clk_hz!r}")
-        self.timing = DacTiming(clk_hz, gap_extra_cycles)
+        self.timing = DacTiming(clk_hz, gap_extra_halves)
         try:
             check_timing(self.timing)
         except DacTimingError:
@@ -287,9 +312,8 @@ class Ad5754Master(wiring.Component):
         m = Module()
         n = self.n_channels
         tm = self.timing
-        extra = tm.gap_extra_cycles
-        # the last half period index: 49, or 50 = E clocks of SYNC high more (t6, t9, t10)
-        last_half = HALF_PERIODS_PER_FRAME - 1 + (extra > 0)
+        # the last half period index: 49 + G, the G more with SYNC high (t6, t9, t10)
+        last_half = HALF_PERIODS_PER_FRAME - 1 + tm.gap_extra_halves
 
         # One-hot state. Reset enters IDLE with an init sequence pending: the first clock begins it.
         s_idle = Signal(init=1)
@@ -317,14 +341,17 @@ class Ad5754Master(wiring.Component):
         h_last_rise = Signal()       # half == 47: the 24th rising edge, SYNC rises with it
         h_next = Signal()            # half == last_half and another frame follows
         h_seq_end = Signal()         # half == last_half of the sequence's last frame
-        h_into_extra = Signal()      # half == 49 < last_half: the next step enters the E clocks
         f_sdin = Signal()            # h_next | (h_data & h_odd)
         f_sclk = Signal(init=1)      # h_next | h_sclk
         f_sync = Signal()            # h_next | h_last_rise
 
-        # power-up wait: pu_rem counts W - 1 .. 0, pu_end = (pu_rem == 0)
+        # power-up wait: an LFSR from state 1 in the first wait cycle, pu_end in the W-th
         w = tm.power_up_cycles
-        pu_rem = Signal(range(w))
+        n_pu = _lfsr_bits(w)
+        pu_lfsr = Signal(n_pu, init=1)
+        pu_last = 1
+        for _ in range(max(w - 2, 0)):
+            pu_last = _lfsr_step(pu_last, n_pu)
         pu_end = Signal()
 
         # the frame's word shifted out MSB first; DB23 (R/W̄) is 0 in every frame, so SDIN needs
@@ -352,10 +379,13 @@ class Ad5754Master(wiring.Component):
             self.done.eq(s_ldac & tick),
             fresh.eq(begin),
         ]
+        fb = pu_lfsr[_LFSR_TAPS[n_pu][0] - 1]
+        for tap in _LFSR_TAPS[n_pu][1:]:
+            fb = fb ^ pu_lfsr[tap - 1]
         with m.If(seq_end & init_seq):
-            m.d.sync += [pu_rem.eq(w - 1), pu_end.eq(w == 1)]
+            m.d.sync += [pu_lfsr.eq(1), pu_end.eq(w == 1)]
         with m.Elif(s_pu):
-            m.d.sync += [pu_rem.eq(pu_rem - 1), pu_end.eq(pu_rem == 1)]
+            m.d.sync += [pu_lfsr.eq(Cat(fb, pu_lfsr[:-1])), pu_end.eq((pu_lfsr == pu_last) & (w >= 2))]
 
         # codes: 0 for the init's update, a served start's otherwise
         with m.If(init_req):
@@ -379,16 +409,13 @@ class Ad5754Master(wiring.Component):
         new_lim_zero = div_in == 0
         with m.If(go):
             m.d.sync += [div_lim.eq(div_in), lim_zero.eq(new_lim_zero)]
-        into_extra = step & h_into_extra if extra > 0 else 0
-        m.d.sync += [
-            rem.eq(Mux(go | tick, Mux(go, div_in, Mux(into_extra, max(extra - 1, 0), div_lim)), rem - 1)),
-            tick.eq(Mux(go | tick, Mux(go, new_lim_zero, Mux(into_extra, extra == 1, lim_zero)), rem == 1)),
-        ]
+        m.d.sync += [rem.eq(Mux(go | tick, Mux(go, div_in, div_lim), rem - 1)),
+                     tick.eq(Mux(go | tick, Mux(go, new_lim_zero, lim_zero), rem == 1))]
 
         # --- position in the frame ---
         with m.If(begin):
             m.d.sync += [half.eq(0), h_odd.eq(0), h_data.eq(1), h_sclk.eq(1), h_last_rise.eq(0),
-                         h_next.eq(0), h_seq_end.eq(0), h_into_extra.eq(0), f_sdin.eq(0),
+                         h_next.eq(0), h_seq_end.eq(0), f_sdin.eq(0),
                          f_sclk.eq(1), f_sync.eq(0)]
         with m.Elif(step):
             ending = half == last_half - 1
@@ -401,8 +428,6 @@ class Ad5754Master(wiring.Component):
                          h_next.eq(next_next), h_seq_end.eq(ending & last_frame),
                          f_sdin.eq(next_next | (data_next & ~h_odd)), f_sclk.eq(next_next | sclk_next),
                          f_sync.eq(next_next | last_rise_next)]
-            if extra > 0:
-                m.d.sync += h_into_extra.eq(half == HALF_PERIODS_PER_FRAME - 2)
 
         # --- the frame's word ---
         held_code = hold.as_value().word_select(frame, DAC_CODE_BITS)

@@ -481,10 +481,11 @@ class ServoCoreModel:
                  sample_rate_hz: float = DEFAULT_SAMPLE_RATE_HZ,
                  pwm_frequency_hz: float = DEFAULT_PWM_FREQUENCY_HZ,
                  dac_internal_reference: bool = True, estop_filter_cycles: int = 0,
-                 pwm_active_low: int = 0):
+                 pwm_active_low: int = 0, watchdog_timeout_cycles: int | None = None):
         rm = build_register_map(n_axes, clk_hz, output, sample_rate_hz=sample_rate_hz,
                                 pwm_frequency_hz=pwm_frequency_hz,
-                                dac_internal_reference=dac_internal_reference)
+                                dac_internal_reference=dac_internal_reference,
+                                watchdog_timeout_cycles=watchdog_timeout_cycles)
         self.regmap = rm
         self.n_axes = n = n_axes
         self._by_addr = rm.by_address()
@@ -524,8 +525,8 @@ class ServoCoreModel:
         self._period = reset("SAMPLE_PERIOD_CYCLES")
         self._apply_delay = reset("APPLY_DELAY_CYCLES")  # the one in force
         self._wd_n = reset("WATCHDOG_STROBES")  # the one in force
-        self._tmo_T = reset("WATCHDOG_TIMEOUT_CYCLES")  # the register (loaded by each apply)
-        self._tmo_at = max(1, self._tmo_T)  # first cycle of the clock watchdog's cause
+        self._tmo_T = reset("WATCHDOG_TIMEOUT_CYCLES")  # fixed by the build
+        self._tmo_at = self._tmo_T  # first cycle of the clock watchdog's cause
         self._wd_locked = 0
         self._armed = self._drive_on = 0  # both 0 whenever safe (kept so by _log_safe)
         self._limits_new = []  # (cycle it comes into force, attribute, value) after a write
@@ -728,8 +729,6 @@ class ServoCoreModel:
             self._limits_new.append((t + APPLY_DELAY_LATENCY_CYCLES, "_apply_delay", value))
         elif name == "WATCHDOG_STROBES":
             self._limits_new.append((t + WATCHDOG_STROBES_LATENCY_CYCLES, "_wd_n", value))
-        elif name == "WATCHDOG_TIMEOUT_CYCLES":
-            self._tmo_T = value
         elif name == "DAC_SCLK_DIV":
             self._sclk_div = value
         elif name == "PWM_TOP_CYCLES":
@@ -1012,7 +1011,7 @@ class ServoCoreModel:
         wd_cause = wd_on and missed >= wd_n
         tmo = t >= self._tmo_at
         if applied:  # the clock watchdog reloads T
-            self._tmo_at = t + 1 + max(1, self._tmo_T)
+            self._tmo_at = t + 1 + self._tmo_T
         wd_cause = wd_cause or tmo
         est = not self._estop_sync
         any_fault = self._fwd or self._fes

@@ -84,11 +84,10 @@ DAC_SCLK_MAX_HZ = 30_000_000
 DEFAULT_WATCHDOG_STROBES = 10
 #: reset FILTER_CYCLES (60 ns at 50 MHz)
 DEFAULT_FILTER_CYCLES = 3
-#: reset WATCHDOG_TIMEOUT_CYCLES in seconds (2x the strobe watchdog at 1 kHz): the clock watchdog
-#: runs from reset, so the firmware has this long to apply its first command set
+#: default clock watchdog timeout (WATCHDOG_TIMEOUT_CYCLES, a build parameter) in seconds: 2x the
+#: strobe watchdog at 1 kHz; it runs from reset, so the firmware has this long to apply its first set
 DEFAULT_WATCHDOG_TIMEOUT_S = 0.02
-#: width of WATCHDOG_TIMEOUT_CYCLES: at most 2^24 - 1 clocks (335 ms at 50 MHz), so no value
-#: silences the clock watchdog for long
+#: width of WATCHDOG_TIMEOUT_CYCLES: at most 2^24 - 1 clocks (335 ms at 50 MHz)
 WATCHDOG_TIMEOUT_BITS = 24
 
 _COUNTER_BITS = {"SAMPLE_PERIOD_CYCLES": 32, "PWM_TOP_CYCLES": 16, "DAC_SCLK_DIV": 8}
@@ -251,7 +250,7 @@ def _check_int(name, value, lo, hi=None):
         raise RegisterMapError(f"{name} must be an integer {rng}, not {value!r}")
 
 
-def _defaults(n_axes, clk_hz, output, sample_rate_hz, pwm_frequency_hz):
+def _defaults(n_axes, clk_hz, output, sample_rate_hz, pwm_frequency_hz, watchdog_timeout_cycles=None):
     """Parameter-dependent reset values, each checked against its counter width."""
     if not isinstance(sample_rate_hz, (int, float)) or not sample_rate_hz > 0:
         raise RegisterMapError(f"sample_rate_hz must be > 0, not {sample_rate_hz!r}")
@@ -279,8 +278,10 @@ def _defaults(n_axes, clk_hz, output, sample_rate_hz, pwm_frequency_hz):
         if div >= (1 << _COUNTER_BITS["DAC_SCLK_DIV"]):
             raise RegisterMapError(f"clk_hz={clk_hz} needs DAC sclk_div={div}, which does not fit 8 bits")
         out["DAC_SCLK_DIV"] = div
-    out["WATCHDOG_TIMEOUT_CYCLES"] = min(round(clk_hz * DEFAULT_WATCHDOG_TIMEOUT_S),
-                                         (1 << WATCHDOG_TIMEOUT_BITS) - 1)
+    if watchdog_timeout_cycles is None:
+        watchdog_timeout_cycles = min(round(clk_hz * DEFAULT_WATCHDOG_TIMEOUT_S), (1 << WATCHDOG_TIMEOUT_BITS) - 1)
+    _check_int("watchdog_timeout_cycles", watchdog_timeout_cycles, 1, (1 << WATCHDOG_TIMEOUT_BITS) - 1)
+    out["WATCHDOG_TIMEOUT_CYCLES"] = watchdog_timeout_cycles
     return out
 
 
@@ -308,7 +309,7 @@ def _global_registers(n_axes, clk_hz, output, d, dac_internal_reference=True):
            _f("clear_faults", 2, 1, "clear watchdog/e-stop faults whose cause is gone"),
            _f("clear_enc_errors", 3, 1, "clear every axis' error counters and sticky flags"),
            _f("arm", 4, 1, "arm the drives (refused while safe): the next applied set turns them on"),
-           _f("lock_watchdog", 5, 1, "make WATCHDOG_STROBES and WATCHDOG_TIMEOUT_CYCLES read-only until reset"),
+           _f("lock_watchdog", 5, 1, "make WATCHDOG_STROBES read-only until reset"),
            *((_f("dac_reinit", 6, 1, "re-send the AD5754R init frames, wait the power-up time, load 0 V"),)
              if has_dac else ()),
            _f("index_arm", 8, n_axes, "bit i arms the index latch of axis i"))),
@@ -334,7 +335,7 @@ def _global_registers(n_axes, clk_hz, output, d, dac_internal_reference=True):
           "A new value is in force one clock after it reads back."),
         R("WATCHDOG_STROBES", A.RW, 16,
           "Trip the watchdog after this many strobes without an applied commit; 0 = disabled "
-          "(the clock watchdog, WATCHDOG_TIMEOUT_CYCLES, cannot be). "
+          "(the clock watchdog, WATCHDOG_TIMEOUT_CYCLES, cannot be switched off). "
           "A new value is in force one clock after it reads back. Lockable.",
           reset=DEFAULT_WATCHDOG_STROBES, lockable=True),
         R("SEQ", A.RO, 32, "Number of the strobe that latched the snapshot registers.", snapshot=True),
@@ -353,11 +354,11 @@ def _global_registers(n_axes, clk_hz, output, d, dac_internal_reference=True):
         regs.append(R("PWM_CONFIG", A.RW, 16, "PWM output mode.",
                       (_f("mode", 0, 1, "0 = sign-magnitude PWM + DIR, 1 = complementary pair"),
                        _f("deadtime_cycles", 8, 8, "dead time of the complementary pair (clocks)"))))
-    regs.append(R("WATCHDOG_TIMEOUT_CYCLES", A.RW, WATCHDOG_TIMEOUT_BITS,
-                  "Clock watchdog, counted in clocks from reset and from each applied command set "
-                  "whatever CONTROL and the strobe do: safe once T clocks pass without one (0 acts as 1). "
-                  "A new value is loaded by the next applied set. Lockable.",
-                  reset=d["WATCHDOG_TIMEOUT_CYCLES"], lockable=True))
+    regs.append(R("WATCHDOG_TIMEOUT_CYCLES", A.RO, WATCHDOG_TIMEOUT_BITS,
+                  "Clock watchdog T, fixed by the build: counted in clocks from reset and from each "
+                  "applied command set whatever CONTROL and the strobe do; safe T clocks after reset "
+                  "or T + 1 after the last applied set.",
+                  reset=d["WATCHDOG_TIMEOUT_CYCLES"], constant=True))
     return regs
 
 
@@ -397,13 +398,15 @@ def _pow2_at_least(n):
 def build_register_map(n_axes: int = 3, clk_hz: int = DEFAULT_CLK_HZ, output: str = "both", *,
                        sample_rate_hz: float = DEFAULT_SAMPLE_RATE_HZ,
                        pwm_frequency_hz: float = DEFAULT_PWM_FREQUENCY_HZ,
-                       dac_internal_reference: bool = True) -> RegisterMap:
+                       dac_internal_reference: bool = True,
+                       watchdog_timeout_cycles: int | None = None) -> RegisterMap:
     """Assign addresses and reset values for one build.
 
     ``n_axes`` 1..8; ``clk_hz`` ≥ 1 MHz (integer Hz); ``output`` one of :data:`OUTPUT_KINDS`;
     ``sample_rate_hz`` and ``pwm_frequency_hz`` set the reset values of SAMPLE_PERIOD_CYCLES and
     PWM_TOP_CYCLES; ``dac_internal_reference`` False (an external reference on REFIN) shows in
-    CONFIG. Raises :class:`RegisterMapError` (a ValueError) naming the first bad value.
+    CONFIG; ``watchdog_timeout_cycles`` (1 .. 2^24 - 1, default 20 ms of clocks) fixes the clock
+    watchdog. Raises :class:`RegisterMapError` (a ValueError) naming the first bad value.
     """
     _check_int("n_axes", n_axes, 1, MAX_AXES)
     _check_int("clk_hz", clk_hz, 1_000_000)
@@ -411,7 +414,7 @@ def build_register_map(n_axes: int = 3, clk_hz: int = DEFAULT_CLK_HZ, output: st
         raise RegisterMapError(f"clk_hz must be < 2^32 to fit CLK_HZ, not {clk_hz}")
     if output not in OUTPUT_KINDS:
         raise RegisterMapError(f"output must be one of {', '.join(OUTPUT_KINDS)}, not {output!r}")
-    d = _defaults(n_axes, clk_hz, output, sample_rate_hz, pwm_frequency_hz)
+    d = _defaults(n_axes, clk_hz, output, sample_rate_hz, pwm_frequency_hz, watchdog_timeout_cycles)
     if not isinstance(dac_internal_reference, bool):
         raise RegisterMapError(f"dac_internal_reference must be True or False, not {dac_internal_reference!r}")
     glob = _global_registers(n_axes, clk_hz, output, d, dac_internal_reference)

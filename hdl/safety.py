@@ -27,11 +27,47 @@ _U16_MAX = (1 << 16) - 1
 
 
 def timeout_trip_cycle(last_applied_cycle: int | None, timeout_cycles: int) -> int:
-    """First cycle with ``safe`` = 1 from the clock watchdog alone: ``timeout_cycles`` (T, the
-    value loaded; 0 acts as 1) after reset (``last_applied_cycle`` None: T loaded at reset), or
-    T + 1 after the cycle ``applied`` was last high."""
-    t = max(1, timeout_cycles)
-    return t if last_applied_cycle is None else last_applied_cycle + 1 + t
+    """First cycle with ``safe`` = 1 from the clock watchdog alone: ``timeout_cycles`` (T) after
+    reset (``last_applied_cycle`` None), or T + 1 after the cycle ``applied`` was last high."""
+    return timeout_cycles if last_applied_cycle is None else last_applied_cycle + 1 + timeout_cycles
+
+
+# The clock watchdog counts with a maximal-length 24-bit LFSR (x^24 + x^23 + x^22 + x^17 + 1,
+# period 2^24 - 1): its state moves through shifts alone, so the count costs one XOR LUT instead
+# of a 24-bit decrementer, the reload is a synchronous set/reset of each flip-flop, and the expiry
+# is one compare against the state T - 1 steps after the seed, computed here at build time.
+_LFSR_TAPS = (23, 22, 21, 16)  # bit indices of x^24, x^23, x^22, x^17
+_LFSR_SEED = 1
+_LFSR_MASK = (1 << WATCHDOG_TIMEOUT_BITS) - 1
+
+
+def _lfsr_step(state):
+    fb = 0
+    for tap in _LFSR_TAPS:
+        fb ^= state >> tap & 1
+    return (state << 1 | fb) & _LFSR_MASK
+
+
+def _lfsr_jump(state, steps):
+    """The state ``steps`` LFSR steps after ``state`` (GF(2) matrix power: fast for any count)."""
+    n = WATCHDOG_TIMEOUT_BITS
+    # column j of the step matrix: the image of basis state 1 << j
+    cols = [_lfsr_step(1 << j) for j in range(n)]
+
+    def apply(cols_, v):
+        out = 0
+        for j in range(n):
+            if v >> j & 1:
+                out ^= cols_[j]
+        return out
+
+    result = state
+    while steps:
+        if steps & 1:
+            result = apply(cols, result)
+        cols = [apply(cols, c) for c in cols]  # the matrix squared
+        steps >>= 1
+    return result
 
 
 class SafetyParameterError(ValueError):
@@ -63,12 +99,12 @@ class SafetyMonitor(wiring.Component):
         Raw asynchronous e-stop pin, active low, 2-FF synchronised (synchroniser init 1,
         not reset). Response: ``safe`` is 1 ``ESTOP_RESPONSE_CYCLES`` = 2 cycles after the
         first cycle whose clock edge samples the pin low.
-    watchdog_timeout_cycles : In(24)
-        T of the clock watchdog, which no register can switch off: a down-counter loaded with T
-        at reset (``watchdog_timeout_init``) and by every ``applied`` pulse (the input of that
-        cycle), counting every clock whatever the strobe does. ``safe`` is 1 from the T-th
-        cycle after reset, or the (T + 1)-th after the last ``applied``, until an ``applied``
-        (:func:`timeout_trip_cycle`; T = 0 acts as 1). Its fault flag is ``fault_watchdog``.
+    (clock watchdog)
+        No input or register can switch it off or change it: it restarts at reset and at every
+        ``applied`` pulse and counts every clock whatever the strobe does; ``safe`` is 1 from the
+        T-th cycle after reset (T = ``watchdog_timeout_cycles``, a build parameter), or the
+        (T + 1)-th after the last ``applied``, until an ``applied`` (:func:`timeout_trip_cycle`).
+        Its fault flag is ``fault_watchdog``.
     clear : In(1)
         Pulse: clear each sticky fault whose cause is gone (e-stop: synchronised pin high;
         watchdog: an ``applied`` pulse since the trip, or N = 0). A fault whose cause
@@ -105,8 +141,8 @@ class SafetyMonitor(wiring.Component):
         clock for clock, as with False when that input is what it says.
     watchdog_strobes_init : int 0..65535, default the map's WATCHDOG_STROBES reset
         The N in force in cycle 0 (the bank's reset value).
-    watchdog_timeout_init : int 1..2**24 - 1
-        T loaded at reset (the bank's WATCHDOG_TIMEOUT_CYCLES reset value).
+    watchdog_timeout_cycles : int 1..2**24 - 1
+        T of the clock watchdog (the map's constant WATCHDOG_TIMEOUT_CYCLES).
     estop_filter_cycles : int 0..65535, default 0 (off)
         N >= 2: the synchronised e-stop must read low for N consecutive clocks before it
         counts (``safe`` then ``ESTOP_RESPONSE_CYCLES + N - 1`` cycles after the first clock
@@ -114,7 +150,7 @@ class SafetyMonitor(wiring.Component):
     """
 
     def __init__(self, *, lookahead=False, watchdog_strobes_init=DEFAULT_WATCHDOG_STROBES,
-                 watchdog_timeout_init=1_000_000, estop_filter_cycles=0):
+                 watchdog_timeout_cycles=1_000_000, estop_filter_cycles=0):
         if not isinstance(lookahead, bool):
             self._MustUse__silence = True  # a rejected instance is not an unused design
             raise SafetyParameterError(f"lookahead must be True or False, not {lookahead!r}")
@@ -124,11 +160,11 @@ class SafetyMonitor(wiring.Component):
             raise SafetyParameterError(
                 f"watchdog_strobes_init must be an integer in 0..65535, not {watchdog_strobes_init!r}")
         t_max = (1 << WATCHDOG_TIMEOUT_BITS) - 1
-        if isinstance(watchdog_timeout_init, bool) or not isinstance(watchdog_timeout_init, int) \
-                or not 1 <= watchdog_timeout_init <= t_max:
+        if isinstance(watchdog_timeout_cycles, bool) or not isinstance(watchdog_timeout_cycles, int) \
+                or not 1 <= watchdog_timeout_cycles <= t_max:
             self._MustUse__silence = True
             raise SafetyParameterError(
-                f"watchdog_timeout_init must be an integer in 1..{t_max}, not {watchdog_timeout_init!r}")
+                f"watchdog_timeout_cycles must be an integer in 1..{t_max}, not {watchdog_timeout_cycles!r}")
         if isinstance(estop_filter_cycles, bool) or not isinstance(estop_filter_cycles, int) \
                 or not 0 <= estop_filter_cycles <= _U16_MAX:
             self._MustUse__silence = True
@@ -137,10 +173,9 @@ class SafetyMonitor(wiring.Component):
         self.estop_filter_cycles = estop_filter_cycles
         self.lookahead = lookahead
         self._wd_init = watchdog_strobes_init
-        self._tmo_init = watchdog_timeout_init
+        self.watchdog_timeout_cycles = watchdog_timeout_cycles
         members = {
             "strobe": In(1), "applied": In(1), "seq": In(32), "watchdog_strobes": In(16),
-            "watchdog_timeout_cycles": In(WATCHDOG_TIMEOUT_BITS),
             "estop_n": In(1), "clear": In(1), "arm": In(1),
             "safe": Out(1), "armed": Out(1), "drive_enable_n": Out(1, init=1), "fault_watchdog": Out(1),
             "fault_estop": Out(1), "fault_seq": Out(32),
@@ -224,18 +259,18 @@ class SafetyMonitor(wiring.Component):
             wd_cause_next = (self.watchdog_strobes != 0) & (missed_next >= self.watchdog_strobes)
         m.d.sync += wd_cause.eq(wd_cause_next)
 
-        # Clock watchdog: rem counts T .. 1 (loaded by reset and every applied set); its cause
-        # is a flip-flop, set by the step from rem <= 1, after which rem holds.
-        rem = Signal(WATCHDOG_TIMEOUT_BITS, init=self._tmo_init)
-        tmo_cause = Signal()
-        tmo_next = Signal()
-        m.d.comb += tmo_next.eq(tmo_cause)
+        # Clock watchdog: the LFSR is at the seed in the cycle after reset or an applied set, k
+        # steps on k clocks later; the cause is set by the edge that leaves step T - 1 and stays
+        # until the next applied set (the LFSR runs on; its next pass comes 2^24 - 1 clocks later).
+        lfsr = Signal(WATCHDOG_TIMEOUT_BITS, init=_LFSR_SEED)
+        fb = lfsr[_LFSR_TAPS[0]] ^ lfsr[_LFSR_TAPS[1]] ^ lfsr[_LFSR_TAPS[2]] ^ lfsr[_LFSR_TAPS[3]]
         with m.If(self.applied):
-            m.d.sync += rem.eq(self.watchdog_timeout_cycles)
-            m.d.comb += tmo_next.eq(0)
-        with m.Elif(~tmo_cause):
-            m.d.sync += rem.eq(rem - 1)
-            m.d.comb += tmo_next.eq(kept_eq(m, "tmo_rem_le1", rem[1:], 0))
+            m.d.sync += lfsr.eq(_LFSR_SEED)
+        with m.Else():
+            m.d.sync += lfsr.eq(Cat(fb, lfsr[:-1]))
+        expiry = _lfsr_jump(_LFSR_SEED, self.watchdog_timeout_cycles - 1)
+        tmo_cause = Signal()
+        tmo_next = ~self.applied & (tmo_cause | kept_eq(m, "tmo_expiry", lfsr, expiry))
         m.d.sync += tmo_cause.eq(tmo_next)
 
         if self.estop_filter_cycles >= 2:

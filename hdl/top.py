@@ -63,7 +63,8 @@ class ServoCore(wiring.Component):
     REFIN (the AD5754R's internal one stays powered down); ``estop_filter_cycles`` N >= 2: the
     e-stop pin must read low for N consecutive clocks (off by default, see
     :class:`~deltaservo.hdl.safety.SafetyMonitor`); ``pwm_active_low`` bit i: the PWM pair of axis
-    i is active low (off = 1, see :class:`~deltaservo.hdl.pwm.CenterAlignedPwm`). Bad parameters raise ValueError naming the
+    i is active low (off = 1, see :class:`~deltaservo.hdl.pwm.CenterAlignedPwm`);
+    ``watchdog_timeout_cycles`` fixes the clock watchdog (default 20 ms of clocks). Bad parameters raise ValueError naming the
     value.
 
     Latencies: strobe -> snapshot readable and irq high: 1 clock. Bus: one wait state, ack and
@@ -77,11 +78,12 @@ class ServoCore(wiring.Component):
                  sample_rate_hz: float = DEFAULT_SAMPLE_RATE_HZ,
                  pwm_frequency_hz: float = DEFAULT_PWM_FREQUENCY_HZ,
                  dac_internal_reference: bool = True, estop_filter_cycles: int = 0,
-                 pwm_active_low: int = 0):
+                 pwm_active_low: int = 0, watchdog_timeout_cycles: int | None = None):
         try:
             self.regmap = build_register_map(n_axes, clk_hz, output, sample_rate_hz=sample_rate_hz,
                                              pwm_frequency_hz=pwm_frequency_hz,
-                                             dac_internal_reference=dac_internal_reference)
+                                             dac_internal_reference=dac_internal_reference,
+                                             watchdog_timeout_cycles=watchdog_timeout_cycles)
             if self.regmap.has_dac:
                 check_timing(dac_timing(clk_hz))
         except ValueError:
@@ -134,7 +136,7 @@ class ServoCore(wiring.Component):
         m.submodules.command = cmd = CommandPath(n, lookahead=True)
         m.submodules.safety = saf = SafetyMonitor(
             lookahead=True, watchdog_strobes_init=rm.definition("WATCHDOG_STROBES").reset,
-            watchdog_timeout_init=rm.definition("WATCHDOG_TIMEOUT_CYCLES").reset,
+            watchdog_timeout_cycles=rm.definition("WATCHDOG_TIMEOUT_CYCLES").reset,
             estop_filter_cycles=self.estop_filter_cycles)
         decs = []
         for i in range(n):
@@ -186,7 +188,6 @@ class ServoCore(wiring.Component):
             saf.seq.eq(tb.seq),
             saf.watchdog_strobes.eq(bank.watchdog_strobes),
             saf.watchdog_strobes_next.eq(bank.watchdog_strobes_next),
-            saf.watchdog_timeout_cycles.eq(bank.watchdog_timeout_cycles),
             saf.estop_n.eq(self.estop_n),
             saf.clear.eq(clear_faults),
             saf.arm.eq(self._field(trig, "TRIGGER", "arm")),

@@ -402,7 +402,7 @@ def test_lockable_registers_ignore_writes_and_flag_ro_write_while_lock_is_high(r
     bank = RegisterBank(regmap)
     be = regmap.definition("BUS_ERROR")
     lockable = [r.name for r in regmap.definitions() if r.lockable]
-    assert lockable == ["WATCHDOG_STROBES", "WATCHDOG_TIMEOUT_CYCLES"]
+    assert lockable == ["WATCHDOG_STROBES"]
 
     async def tb(ctx):
         for name in lockable:  # unlocked: an ordinary RW register

@@ -114,18 +114,18 @@ def to_u16(code):
 
 # --- init --------------------------------------------------------------------------------------
 T = dac_timing(50_000_000)  # the clock of run_dac (20 ns)
-E, W = T.gap_extra_cycles, T.power_up_cycles
+G, W = T.gap_extra_halves, T.power_up_cycles
 CLK_NS = 20
 
 
 def frame_cycles(h):
-    """Hand-derived: 48 SCLK half periods with SYNC low, 2 more high, then E clocks high."""
-    return 50 * h + E
+    """Hand-derived: 48 SCLK half periods with SYNC low, then 2 + G more with SYNC high."""
+    return (50 + G) * h
 
 
 def test_gap_and_power_up_wait_follow_from_the_data_sheet_at_50_mhz():
-    # t6 100 ns, t10 130 ns: SYNC high >= 7 clocks of 20 ns at H = 1, so E = 5; 10 µs = 500 clocks
-    assert (E, W, T.div_min) == (5, 500, 0)
+    # t6 100 ns, t10 130 ns: SYNC high >= 7 clocks of 20 ns at H = 1, so G = 5; 10 µs = 500 clocks
+    assert (G, W, T.div_min) == (5, 500, 0)
 
 
 def test_init_sets_range_powers_up_waits_10_us_then_loads_0_v_on_every_channel():
@@ -239,17 +239,18 @@ def test_frame_timing_scales_with_sclk_div_and_meets_every_table_4_minimum(sclk_
         assert len(frame_falls) == 24
         assert frame_falls[0] - fall == h and rise - frame_falls[-1] == h and rise - fall == 48 * h
     gaps = [nxt - rise for rise, nxt in zip(sync_rises, sync_falls[1:])]
-    # within a sequence 2·H + E; the power-up wait after the init frames; LDAC and the start later
-    assert gaps[0] == gaps[2] == gaps[3] == gaps[4] == gaps[6] == gaps[7] == gaps[8] == 2 * h + E
-    assert gaps[1] == 2 * h + E + W
-    # LDAC: low for H clocks, falling 2·H + E after the last SYNC rise; done in the cycle it rises.
+    # within a sequence (2 + G)·H; the power-up wait after the init frames; LDAC and the start later
+    gap = (2 + G) * h
+    assert gaps[0] == gaps[2] == gaps[3] == gaps[4] == gaps[6] == gaps[7] == gaps[8] == gap
+    assert gaps[1] == gap + W
+    # LDAC: low for H clocks, falling (2 + G)·H after the last SYNC rise; done in the cycle it rises.
     ldac_n = [t["ldac_n"] for t in trace]
     low = [c for c in range(t0, len(trace)) if ldac_n[c] == 0]
-    assert low == list(range(sync_rises[-1] + 2 * h + E, sync_rises[-1] + 3 * h + E))
+    assert low == list(range(sync_rises[-1] + gap, sync_rises[-1] + gap + h))
     assert [c for c, t in enumerate(trace) if t["done"]][-1] == low[-1] + 1
     # the data-sheet minimums, in ns, from these pin times
     got = {"t1": 2 * h, "t2": h, "t3": h, "t4": h, "t5": h, "t6": min(gaps), "t7": h, "t8": h,
-           "t9": 2 * h + E, "t10": 2 * h + E, "t11": len(low)}
+           "t9": gap, "t10": gap, "t11": len(low)}
     for key, (need_ns, _) in TABLE4_MIN_NS.items():
         assert got[key] * CLK_NS >= need_ns, key
 
@@ -327,7 +328,7 @@ def test_constructor_rejects_channel_counts_the_chip_does_not_have(bad):
 def test_a_sync_gap_too_short_for_t6_is_a_one_line_build_error_naming_it():
     with pytest.raises(DacTimingError, match=r"^AD5754R t6 \(minimum SYNC high time\) needs >= 100 ns, "
                                              r"the master gives 40 ns at clk_hz=50000000, DAC_SCLK_DIV=0$"):
-        Ad5754Master(gap_extra_cycles=0)
+        Ad5754Master(gap_extra_halves=0)
 
 
 @pytest.mark.parametrize("clk_hz", [12_000_000, 50_000_000, 100_000_000, 200_000_000])

@@ -67,8 +67,7 @@ def test_clock_watchdog_trips_with_the_firmware_stopped_from_reset_and_a_lock_ke
     assert t0 == 20_000
     st = Stimulus(rm)
     c = st.pulse(1, "lock_watchdog")
-    c = st.write(c + 3, "WATCHDOG_TIMEOUT_CYCLES", 0)  # locked: ignored, flagged
-    c = st.write(c + 3, "WATCHDOG_STROBES", 0)
+    c = st.write(c + 3, "WATCHDOG_STROBES", 0)  # locked: ignored, flagged
     st.read(c + 3, "WATCHDOG_TIMEOUT_CYCLES")
     st.read(c + 6, "WATCHDOG_STROBES")
     st.read(c + 9, "BUS_ERROR")
@@ -83,13 +82,13 @@ def test_clock_watchdog_trips_with_the_firmware_stopped_from_reset_and_a_lock_ke
     assert _bits(rm, "STATUS", at, "safe", "fault_watchdog") == (1, 0)  # safe from cycle T
 
 
-def test_clock_watchdog_reloads_at_each_applied_set_with_the_value_written():
-    core, model = ServoCore(n_axes=3), ServoCoreModel(n_axes=3)
+def test_clock_watchdog_restarts_at_each_applied_set():
+    core = ServoCore(n_axes=3, watchdog_timeout_cycles=400)
+    model = ServoCoreModel(n_axes=3, watchdog_timeout_cycles=400)
     rm = core.regmap
     st = Stimulus(rm)
     c = st.write(1, "WATCHDOG_STROBES", 0)
-    c = st.write(c + 3, "WATCHDOG_TIMEOUT_CYCLES", 400)
-    c = st.pulse(c + 3, "commit")  # pulse in c + 2, applied in c + 4: trips in c + 4 + 1 + 400
+    c = st.pulse(c + 300, "commit")  # pulse in c + 2, applied in c + 4: trips in c + 4 + 1 + 400
     trip = c + WRITE_EFFECT_CYCLES + 2 + 1 + 400
     st.read(trip - 3, "STATUS")
     st.read(trip, "STATUS")
@@ -115,12 +114,12 @@ def test_dac_reinit_sends_the_init_frames_again_and_returns_every_channel_to_0_v
 
 def test_random_arm_commit_fault_clear_lock_and_reinit_traffic_matches_amaranth():
     rng = random.Random(1617)
-    core, model = ServoCore(n_axes=3), ServoCoreModel(n_axes=3)
+    core = ServoCore(n_axes=3, watchdog_timeout_cycles=1500)
+    model = ServoCoreModel(n_axes=3, watchdog_timeout_cycles=1500)
     rm = core.regmap
     st = Stimulus(rm)
     c = st.write(1, "SAMPLE_PERIOD_CYCLES", 700)
     c = st.write(c + 3, "WATCHDOG_STROBES", 3)
-    c = st.write(c + 3, "WATCHDOG_TIMEOUT_CYCLES", 1500)
     c = st.write(c + 3, "PWM_TOP_CYCLES", 260)
     c = st.write(c + 3, "CONTROL", 1)
     estop = 1
@@ -139,7 +138,7 @@ def test_random_arm_commit_fault_clear_lock_and_reinit_traffic_matches_amaranth(
         elif r < 0.66:
             c = st.pulse(c, "dac_reinit")
         elif r < 0.68:
-            c = st.write(c, "WATCHDOG_TIMEOUT_CYCLES", rng.choice([0, 50, 900, 3000]))
+            c = st.write(c, "WATCHDOG_STROBES", rng.choice([0, 2, 3]))
         elif r < 0.69:
             c = st.pulse(c, "lock_watchdog")
         elif r < 0.72:

@@ -24,9 +24,8 @@ def timebase_inputs(cycle):
 
 def run_cycles(stimulus, n_cycles, timeout_init=LONG_TIMEOUT):
     """Per cycle: apply ``stimulus(cycle)`` over the defaults, record outputs, tick."""
-    dut = SafetyMonitor(watchdog_timeout_init=timeout_init)
-    defaults = {"applied": 0, "estop_n": 1, "clear": 0, "watchdog_strobes": 0, "arm": 0,
-                "watchdog_timeout_cycles": timeout_init}
+    dut = SafetyMonitor(watchdog_timeout_cycles=timeout_init)
+    defaults = {"applied": 0, "estop_n": 1, "clear": 0, "watchdog_strobes": 0, "arm": 0}
     return run_trace(dut, n_cycles, lambda cycle: defaults | timebase_inputs(cycle) | stimulus(cycle),
                      lambda ctx: sample(ctx, dut, OUTPUTS))
 
@@ -40,7 +39,8 @@ class SafetyModel:
 
     def __init__(self, watchdog_strobes_init=DEFAULT_WATCHDOG_STROBES, timeout_init=LONG_TIMEOUT):
         self.n = watchdog_strobes_init  # the N in force: last cycle's input
-        self.trip_at = max(1, timeout_init)  # first cycle of the clock watchdog's cause
+        self.timeout = timeout_init
+        self.trip_at = timeout_init  # first cycle of the clock watchdog's cause
         self.t = 0
         self.armed = self.on = 0
         self.sync = [1, 1]
@@ -50,8 +50,7 @@ class SafetyModel:
         self.fault_estop = 0
         self.fault_seq = 0
 
-    def cycle(self, strobe, applied, seq, watchdog_strobes, estop_n, clear, arm=0,
-              watchdog_timeout_cycles=LONG_TIMEOUT):
+    def cycle(self, strobe, applied, seq, watchdog_strobes, estop_n, clear, arm=0):
         watchdog_strobes, self.n = self.n, watchdog_strobes
         wd_cause = (watchdog_strobes != 0 and self.missed >= watchdog_strobes) or self.t >= self.trip_at
         estop_cause = not self.sync[1]
@@ -64,7 +63,7 @@ class SafetyModel:
         self.on = int(self.on or (self.armed and applied))
         self.armed = int(self.armed or arm)
         if applied:
-            self.trip_at = self.t + 1 + max(1, watchdog_timeout_cycles)
+            self.trip_at = self.t + 1 + self.timeout
         self.t += 1
         if not (self.fault_watchdog or self.fault_estop) and (wd_cause or estop_cause):
             self.fault_seq = seq
@@ -240,8 +239,7 @@ def test_lookahead_mode_matches_the_cycle_model_with_watchdog_strobes_changing_a
             estop_n ^= 1
         inputs.append(timebase_inputs(cycle) | {
             "applied": int(rng.random() < 0.04), "watchdog_strobes": limits[cycle],
-            "estop_n": estop_n, "clear": int(rng.random() < 0.05), "arm": int(rng.random() < 0.05),
-            "watchdog_timeout_cycles": LONG_TIMEOUT})
+            "estop_n": estop_n, "clear": int(rng.random() < 0.05), "arm": int(rng.random() < 0.05)})
 
     dut = SafetyMonitor(lookahead=True, watchdog_strobes_init=limits[0])
     trace = []
@@ -323,13 +321,25 @@ def test_clock_watchdog_trips_t_cycles_after_reset_with_no_strobe_and_the_strobe
     assert first(trace, "fault_watchdog") == timeout + 1
 
 
-@pytest.mark.parametrize("loaded", [0, 1, 25])
-def test_clock_watchdog_trips_t_plus_one_after_the_last_applied_set_and_zero_acts_as_one(loaded):
-    last = 30
-    trace = run_cycles(lambda c: {"strobe": 0, "applied": int(c in (10, 20, last)),
-                                  "watchdog_timeout_cycles": 100 if c < last else loaded},
-                       last + 40, timeout_init=100)
-    assert first(trace, "safe") == timeout_trip_cycle(last, loaded) == last + 1 + max(1, loaded)
+@pytest.mark.parametrize("timeout", [31, 45, 300])
+def test_clock_watchdog_trips_t_plus_one_after_the_last_applied_set(timeout):
+    last = 30  # applied sets at 10, 20, 30 restart the count; T > 30, so none trips before
+    trace = run_cycles(lambda c: {"strobe": 0, "applied": int(c in (10, 20, last))},
+                       last + timeout + 10, timeout_init=timeout)
+    assert first(trace, "safe") == last + 1 + timeout == timeout_trip_cycle(last, timeout)
+
+
+def test_clock_watchdog_expiry_state_is_found_for_the_longest_timeout():
+    """T = 2^24 - 1 (the register's width): the LFSR's expiry state is one step before the seed
+    comes round again, and the compare still matches only after T steps."""
+    from deltaservo.hdl.safety import _LFSR_SEED, _lfsr_jump, _lfsr_step
+    t_max = (1 << 24) - 1
+    assert _lfsr_step(_lfsr_jump(_LFSR_SEED, t_max - 1)) == _LFSR_SEED
+    seen, s = set(), _LFSR_SEED
+    for _ in range(5000):  # no early repeat near the seed
+        assert s not in seen
+        seen.add(s)
+        s = _lfsr_step(s)
 
 
 def test_clock_watchdog_trip_is_cleared_only_after_a_new_applied_set():
@@ -342,16 +352,13 @@ def test_clock_watchdog_trip_is_cleared_only_after_a_new_applied_set():
 
 def test_random_stimulus_with_arm_and_clock_watchdog_matches_the_cycle_model():
     rng = random.Random(5)
-    inputs, estop_n, timeout = [], 1, 30
+    inputs, estop_n = [], 1
     for cycle in range(3000):
         if rng.random() < 0.004:
             estop_n ^= 1
-        if rng.random() < 0.01:
-            timeout = rng.choice([0, 1, 12, 30, 80])
         inputs.append(timebase_inputs(cycle) | {
             "applied": int(rng.random() < 0.03), "watchdog_strobes": rng.choice([0, 3]) if cycle % 500 == 0 else 3,
-            "estop_n": estop_n, "clear": int(rng.random() < 0.05), "arm": int(rng.random() < 0.05),
-            "watchdog_timeout_cycles": timeout})
+            "estop_n": estop_n, "clear": int(rng.random() < 0.05), "arm": int(rng.random() < 0.05)})
     for cycle in range(1, 3000):  # hold watchdog_strobes between the 500-cycle changes
         if cycle % 500:
             inputs[cycle]["watchdog_strobes"] = inputs[cycle - 1]["watchdog_strobes"]
@@ -362,9 +369,9 @@ def test_random_stimulus_with_arm_and_clock_watchdog_matches_the_cycle_model():
     assert ons >= 3
 
 
-def test_watchdog_timeout_init_out_of_range_is_a_one_line_error():
-    with pytest.raises(ValueError, match=r"^watchdog_timeout_init must be an integer in 1..16777215, not 0$"):
-        SafetyMonitor(watchdog_timeout_init=0)
+def test_watchdog_timeout_out_of_range_is_a_one_line_error():
+    with pytest.raises(ValueError, match=r"^watchdog_timeout_cycles must be an integer in 1..16777215, not 0$"):
+        SafetyMonitor(watchdog_timeout_cycles=0)
 
 
 @pytest.mark.parametrize("n_filter", [2, 4])
@@ -374,8 +381,8 @@ def test_estop_filter_ignores_low_pulses_shorter_than_n_and_trips_on_n(n_filter)
         long_ = 40 <= c < 40 + n_filter       # exactly N
         return {"estop_n": int(not (short or long_))}
 
-    dut = SafetyMonitor(watchdog_timeout_init=LONG_TIMEOUT, estop_filter_cycles=n_filter)
-    defaults = {"applied": 0, "clear": 0, "watchdog_strobes": 0, "arm": 0, "watchdog_timeout_cycles": LONG_TIMEOUT}
+    dut = SafetyMonitor(watchdog_timeout_cycles=LONG_TIMEOUT, estop_filter_cycles=n_filter)
+    defaults = {"applied": 0, "clear": 0, "watchdog_strobes": 0, "arm": 0}
     trace = run_trace(dut, 80, lambda c: defaults | timebase_inputs(c) | stimulus(c),
                       lambda ctx: sample(ctx, dut, OUTPUTS))
     assert all(trace[c]["safe"] == 0 for c in range(40))
