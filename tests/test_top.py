@@ -205,8 +205,9 @@ def test_commit_through_the_bus_updates_every_dac_channel_in_one_ldac(core):
     run(core, tb, background=[dac_monitor(core, updates)])
     assert seen["pending"] == 1
     assert seen["applied_seq"] == 1  # applied at phase 300 of the first period (strobe 1)
-    assert seen["updates_before_second_commit"] == 1
-    assert updates == [{a: dac_code(v) for a, v in first.items()},
+    # the init's 0 V update after reset, then one per commit
+    assert seen["updates_before_second_commit"] == 2
+    assert updates == [{a: 0 for a in range(3)}, {a: dac_code(v) for a, v in first.items()},
                        {a: dac_code(v) for a, v in second.items()}]
     assert seen["dir"] == 0b010  # sign of the active commands on the DIR pins
 
@@ -261,7 +262,8 @@ def test_estop_forces_pwm_low_drive_off_and_dac_to_zero_volts(core):
     assert seen["pwm_after_clear"] == 0
     assert seen["commit_alone"] == 1 and seen["armed_commit"] == 0
     # the shadows still hold 16384 at the lone commit, but it is sent as 0 V (drive off)
-    assert updates == [{a: dac_code(16384) for a in range(3)}, {a: 0 for a in range(3)},
+    assert updates == [{a: 0 for a in range(3)},  # the init's 0 V update after reset
+                       {a: dac_code(16384) for a in range(3)}, {a: 0 for a in range(3)},
                        {a: 0 for a in range(3)}, {a: dac_code(-8192) for a in range(3)}]
 
 
