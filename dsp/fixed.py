@@ -15,7 +15,7 @@ rounding and overflow mode. The default everywhere is the C28x native behaviour 
 
 Two ways to compute (speeds in docs/fixed-point.md, measured by bench/bench_fixed.py):
     * generic functions :func:`mul`, :func:`add`, :func:`sub`, :func:`shift`, :func:`cast`
-      (formats and modes passed at each call; about 4x slower than inline int code);
+      (formats and modes passed at each call; the slowest way);
     * compiled operation sites :func:`mul_op`, :func:`add_op`, :func:`sub_op`, :func:`cast_op`,
       :func:`shift_op`, :func:`mac_op` (exact sum of products, one cast): formats, modes, an
       optional :class:`Probe` and an optional :class:`~deltaservo.dsp.target.CycleCounter` are
@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import enum
 import math
+import typing
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import IO, TYPE_CHECKING
@@ -382,9 +383,10 @@ def _compile(args: str, expr: str, s: int, out: QFormat, rounding: Rounding, ove
            + "".join(f"        {line}\n" for line in body) + f"    return {site}\n")
     env: dict[str, object] = {"__builtins__": {}}
     exec(compile(src, f"<fixed {site}>", "exec"), env)  # noqa: S102 (source built from ints only)
-    fn = env["make"](probe, counter)  # type: ignore[operator]
+    make = typing.cast("Callable[[Probe | None, CycleCounter | None], Callable[..., int]]", env["make"])
+    fn = make(probe, counter)
     fn.source = src  # type: ignore[attr-defined]
-    return fn  # type: ignore[no-any-return]
+    return fn
 
 
 def _mul_variant(rounding: Rounding, overflow: Overflow, s: int) -> str:

@@ -263,6 +263,7 @@ class Ad5754Master(wiring.Component):
     ``1 + n_channels·(50 + G)·H`` (= ``start_to_ldac_cycles``) for H clocks; ``done`` and the
     next possible start come H clocks later.
 
+    Resources: docs/performance.md (per-core synthesis).
     Every clock enable is a function of flip-flops only (UP5K Fmax): the divider tick, the state
     bits and the frame position flags are registered one clock early from next-value rules.
     """
