@@ -6,7 +6,8 @@ Per plant boundary ``n`` (cycle ``t_n``):
 1. the FPGA's outputs up to ``t_n`` are collected: the voltage the plant integrates over
    ``[t_n, t_n+1)`` is the DAC code after the last LDAC at or before ``t_n`` (0 V while
    ``drive_enable`` is low, timebase rule 3);
-2. the plant advances one step; the encoder pins walk to ``c_n+1`` by ``edge_schedule`` (rule 4);
+2. the plant advances one step; the encoder pins change at the edges' physical times inside the
+   step (:mod:`deltaservo.sim.encoder`, the schedule the co-simulation drives too);
 3. on a strobe boundary the firmware's interrupt starts (``ServoFirmware.interrupt``); its bus
    transactions are performed in the FPGA model at their FPGA cycles, window by window (an
    interrupt that runs past ``t_n+1`` simply continues in the next window).
@@ -54,6 +55,7 @@ from deltaservo.hdl.regmap import (
 )
 from deltaservo.sim import controllers
 from deltaservo.sim.bittrue import BitTrueLoop, LoopContext, LoopHooks, StopAfterStrobes
+from deltaservo.sim.encoder import pin_events
 from deltaservo.sim.experiments import Experiment, ReferenceTrack, reference_track
 from deltaservo.sim.loop import run_float
 from deltaservo.sim.params import RobotParams
@@ -268,7 +270,7 @@ def run_model_with(exp: Experiment, controller: str, params: RobotParams, *, fpg
                    watchdog_strobes: int = 10, reference_source: str = "stream",
                    stop_after_strobes: int | None = None, modules=None, strict: bool = False,
                    instrument: bool = False, progress=None, isr_extra_dsp_cycles=None,
-                   hooks: LoopHooks | None = None) -> Run:
+                   hooks: LoopHooks | None = None, loop_hook=None, backend: str = "model") -> Run:
     """The bit-true loop with every part chosen: ``fpga_factory(regmap, start_pins) -> FpgaPort``;
     ``target`` the DSP; ``reference_source`` "stream" (host link) or "stored" (DSP RAM);
     ``stop_after_strobes``: the firmware stops servicing interrupts after that many (watchdog
@@ -276,12 +278,16 @@ def run_model_with(exp: Experiment, controller: str, params: RobotParams, *, fpg
     ``isr_extra_dsp_cycles``: strobe -> extra DSP cycles of that interrupt (a missed deadline, see
     ``ServoFirmware``); ``instrument``: run the controllers' instrumented (bit-identical, slower)
     steps and report every site's range (``meta.overflows``, ``meta.range_report``). Returns a
-    :class:`Run` with ``backend="model"`` and a :class:`~deltaservo.sim.results.BitTrueMeta`."""
+    :class:`Run` with ``backend`` (default "model") and a :class:`~deltaservo.sim.results.BitTrueMeta`.
+    ``loop_hook(loop)``: called with the built :class:`BitTrueLoop` before it runs (the SIL
+    backend, :mod:`deltaservo.sim.sil`, swaps the axes' steps for the generated C there)."""
     loop = build_loop(exp, controller, params, target=target, clk_hz=clk_hz,
                       apply_delay_cycles=apply_delay_cycles, filter_cycles=filter_cycles,
                       watchdog_strobes=watchdog_strobes, reference_source=reference_source,
                       modules=modules, strict=strict, instrument=instrument,
                       isr_extra_dsp_cycles=isr_extra_dsp_cycles)
+    if loop_hook is not None:
+        loop_hook(loop)
     if hooks is None:
         hooks = StopAfterStrobes(stop_after_strobes) if stop_after_strobes is not None else LoopHooks()
     fw = loop.firmware
@@ -306,7 +312,7 @@ def run_model_with(exp: Experiment, controller: str, params: RobotParams, *, fpg
     results = []
     gen = pending = None
     queued = []  # strobes whose interrupt waits for the running one
-    boundary, pins, window_edges = loop.boundary, fpga.pins, tb.window_edges
+    boundary, pins = loop.boundary, fpga.pins
     for n in range(loop.n_boundaries):
         t_n = tb.boundary_cycle(n)
         hooks.on_boundary(n, ctx)
@@ -319,11 +325,9 @@ def run_model_with(exp: Experiment, controller: str, params: RobotParams, *, fpg
                 else:
                     enabled = int(value)
             u = [command_to_volts(c) for c in codes] if enabled else [0.0, 0.0, 0.0]
-        old, new = boundary(n, u, enabled)
-        if new != old:
-            for j in range(3):
-                if new[j] != old[j]:
-                    pins(j, window_edges(n, old[j], new[j]))
+        for j, edges in enumerate(boundary(n, u, enabled)):
+            if edges:
+                pins(j, pin_events(edges))
         if n % per == 0 and not hooks.skip_interrupt(n // per):
             queued.append(n // per)
         t_next = t_n + tb.cycles_per_plant_step
@@ -350,7 +354,7 @@ def run_model_with(exp: Experiment, controller: str, params: RobotParams, *, fpg
         except StopIteration as stop:
             results.append(stop.value)
     faults = fpga.faults()
-    return loop.result(results, faults, "model", fault_record=hooks.finish(ctx))
+    return loop.result(results, faults, backend, fault_record=hooks.finish(ctx))
 
 
 def run_float_delayed(exp: Experiment, controller: str, params: RobotParams,

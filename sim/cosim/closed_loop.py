@@ -9,7 +9,7 @@ the FPGA differs: here it is the Verilog of :mod:`deltaservo.hdl.generate` in Ic
   (the first cycle it reads high, minus 1).
 * Plant task, every boundary ``n`` (cycle ``t_n``): read the DAC registers of the testbench's
   AD5754R model and ``drive_enable`` (0 V while low), step the plant, load the encoder emulators
-  with the window's schedule (:class:`~deltaservo.sim.cosim.plant_adapter.PlantAdapter`).
+  with the window's edges (:class:`~deltaservo.sim.cosim.encoder_driver.EdgeLoader`).
 * Firmware task, every strobe ``k``: ``ServoFirmware.interrupt(k)``; each transaction is
   performed by the :class:`~deltaservo.sim.cosim.bus.WishboneMaster` in exactly the FPGA cycle the
   firmware model stamped on it (any other cycle is an error), and the ``irq`` pin must be high at
@@ -30,7 +30,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
-import math
 import threading
 import time
 import traceback
@@ -38,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from deltaservo.common.numbers import require_number
 from deltaservo.hdl.regmap import BUS_ACCESS_CYCLES
 from deltaservo.sim.cosim.build import JOB_FILE, RESULT_FILE
 
@@ -77,9 +77,7 @@ def _experiment(name: str, duration_s: float | None):
         raise CosimJobError(f"unknown experiment {name!r}; choose from {', '.join(EXPERIMENTS)}")
     exp = EXPERIMENTS[name]
     if duration_s is not None:
-        if isinstance(duration_s, bool) or not isinstance(duration_s, (int, float)) \
-                or not math.isfinite(duration_s) or duration_s <= 0:
-            raise CosimJobError(f"duration_s must be a number > 0, not {duration_s!r}")
+        require_number("duration_s", duration_s, 0, lo_open=True, error=CosimJobError)
         exp = dataclasses.replace(exp, duration_s=float(duration_s))
     return exp
 
@@ -155,7 +153,7 @@ async def closed_loop(dut, job: dict, hooks=None, testbench_cls=None) -> dict:
     from deltaservo.hdl.formats import command_to_volts
     from deltaservo.sim.bittrue import LoopContext, LoopHooks
     from deltaservo.sim.cosim.bus import WishboneMaster
-    from deltaservo.sim.cosim.plant_adapter import PlantAdapter
+    from deltaservo.sim.cosim.encoder_driver import EdgeLoader
     from deltaservo.sim.cosim.tb import Testbench
     from deltaservo.sim.results import FAULT_REGISTERS, CosimFigures, FpgaFaults
 
@@ -178,7 +176,7 @@ async def closed_loop(dut, job: dict, hooks=None, testbench_cls=None) -> dict:
     t0 = first_strobe_from_irq(tb.cycle() + 1)  # woken at the edge that starts the irq-high cycle
     loop.start(t0)
     tbase = loop.timebase
-    adapter = PlantAdapter(tbase, home_counts=loop.counts0)
+    adapter = EdgeLoader(tb, home_counts=loop.counts0)
 
     n_samples = loop.schedule.n_samples
     per = tbase.plant_steps_per_sample
@@ -196,12 +194,15 @@ async def closed_loop(dut, job: dict, hooks=None, testbench_cls=None) -> dict:
                 u = [command_to_volts(c) if c is not None else 0.0 for c in tb.dac_commands()]
             else:
                 u = [0.0] * n_ax
-            tb.load_encoders(adapter.windows(n, *loop.boundary(n, u, en)))
+            for j, edges in enumerate(loop.boundary(n, u, en)):
+                adapter.add(j, edges)
             if n % per == 1:  # LDAC records are updated on the edge ending its cycle: read later
                 st = tb.dac_stats()
                 if st["ldac_count"] != last_ldac:
                     loop.note_ldac(st["ldac_cycle"])
                     last_ldac = st["ldac_count"]
+            t_n = tbase.boundary_cycle(n)
+            await adapter.run_until(t_n, t_n + tbase.cycles_per_plant_step)
 
     async def firmware_task():
         for k in range(n_samples):
@@ -231,7 +232,7 @@ async def closed_loop(dut, job: dict, hooks=None, testbench_cls=None) -> dict:
         simulator=job["build"]["simulator"], irq_low_at_isr=drv.irq_low_at_isr,
         simulated_cycles=end_cycle, loop_cycles=end_cycle - t0,
         wall_s=time.perf_counter() - wall0, loop_wall_s=wall_loop,
-        python_wakes=tb.wakes, bus_accesses=bus.count, encoder_edges=adapter.edges)
+        python_wakes=tb.wakes, bus_accesses=bus.count, encoder_edges=sum(e.edges for e in loop.encoders))
     run = loop.result(results, faults, "cosim", fault_record=record, cosim=figures)
     return {"experiment": run.experiment, "controller": run.controller, "counts": run.counts.tolist(),
             "u_v": run.u_v.tolist(), "meta": run.meta.to_json()}
@@ -299,7 +300,7 @@ if _cocotb is not None:
 def run_cosim(experiment: str, controller: str, *, simulator: str = "icarus",
               duration_s: float | None = None, config: str | None = None, out_dir=None,
               waves: bool = False, fault: dict | None = None, cache_dir=None, progress=None,
-              **loop_options):
+              pgo: bool = True, **loop_options):
     """Run ``experiment`` with ``controller`` in co-simulation and return its
     :class:`~deltaservo.sim.experiments.Run` (``backend="cosim"``).
 
@@ -307,7 +308,9 @@ def run_cosim(experiment: str, controller: str, *, simulator: str = "icarus",
     (default: a fresh temporary one); ``waves`` writes ``waves.fst`` there; ``fault`` a fault
     scenario of :mod:`deltaservo.sim.cosim.faults`; ``progress(done_s, total_s)`` is called about
     twice a second from a helper thread with the simulated seconds done (polled from the test
-    body's :data:`PROGRESS_FILE`); ``loop_options``: ``apply_delay_cycles``,
+    body's :data:`PROGRESS_FILE`); ``pgo=False`` builds Verilator without profile-guided
+    optimisation (``BuildConfig.pgo``: a shorter build for short runs, such as the tests'; Icarus
+    ignores it and keeps its one build); ``loop_options``: ``apply_delay_cycles``,
     ``watchdog_strobes``, ``filter_cycles``, ``reference_source``, ``isr_extra_dsp_cycles`` (as in
     ``run_model_with``).
     """
@@ -326,7 +329,7 @@ def run_cosim(experiment: str, controller: str, *, simulator: str = "icarus",
             raise CosimJobError(f"unknown loop option {key!r}; choose from {', '.join(sorted(known))}")
     params = _params(config)
     cfg = BuildConfig(n_axes=3, output="dac", sample_rate_hz=float(params.timing.control_rate_hz),
-                      simulator=simulator, waves=waves)
+                      simulator=simulator, waves=waves, pgo=pgo or simulator != "verilator")
     b = build(cfg, cache_dir)
     folder = Path(out_dir) if out_dir is not None else Path(tempfile.mkdtemp(prefix="deltaservo-cosim-"))
     job = {"experiment": experiment, "controller": controller, "duration_s": duration_s,
