@@ -117,15 +117,15 @@ class SafetyMonitor(wiring.Component):
     -------
     safe : Out(1)
         1 = force every output to its safe state (DAC 0 V code, PWM low, drives off).
-        The OR of the sticky faults and of their live causes, so it rises one cycle before
-        the matching ``fault_*`` flag; a flip-flop (loaded from their next values). 0 after
-        reset (every command also resets to 0).
+        The OR of the sticky faults and of their live causes (flip-flops), so it rises one
+        cycle before the matching ``fault_*`` flag. 0 after reset.
     armed : Out(1)
         1 from the cycle after an accepted ``arm`` until ``safe``; reset 0.
     drive_enable_n : Out(1), reset 1
         Drive enable pin, active low, a flip-flop: 0 (drives on) from the cycle after an
         ``applied`` pulse that found ``armed`` = 1, back to 1 in the same cycle as ``safe``
-        rises. 1 through and after reset, and after any fault until arm + a fresh applied set.
+        rises (one cycle later for a strobe-watchdog trip, when ``fault_watchdog`` rises). 1
+        through and after reset, and after any fault until arm + a fresh applied set.
     fault_watchdog, fault_estop : Out(1)
         Sticky fault flags, set one cycle after their cause first shows; reset 0.
     fault_seq : Out(32)
@@ -298,11 +298,13 @@ class SafetyMonitor(wiring.Component):
         fes_next = estop_cause | (self.fault_estop & ~self.clear)
         m.d.sync += [self.fault_watchdog.eq(fwd_next), self.fault_estop.eq(fes_next)]
 
-        # safe, armed and the drive enable pin: flip-flops loaded from next values, so the pin
-        # falls in the same cycle as safe rises and never glitches
-        safe_next = fwd_next | fes_next | wd_cause_next | tmo_next | estop_cause_next
-        armed_next = ~safe_next & (self.armed | self.arm)
-        on_next = ~safe_next & (~self.drive_enable_n | (self.armed & self.applied))
-        m.d.sync += [self.safe.eq(safe_next), self.armed.eq(armed_next),
-                     self.drive_enable_n.eq(~on_next)]
+        # armed and the drive enable pin: flip-flops loaded from next values, so the pin rises in
+        # the same cycle as safe and never glitches; a strobe-watchdog trip reaches them through
+        # its fault flag, one cycle after safe (its cause's compare is a carry chain: no LUTs after
+        # it, UP5K Fmax)
+        m.d.comb += self.safe.eq(any_fault | wd_cause | tmo_cause | estop_cause)
+        off_next = fwd_next | fes_next | tmo_next | estop_cause_next
+        armed_next = ~off_next & (self.armed | self.arm)
+        on_next = ~off_next & (~self.drive_enable_n | (self.armed & self.applied))
+        m.d.sync += [self.armed.eq(armed_next), self.drive_enable_n.eq(~on_next)]
         return m

@@ -55,8 +55,8 @@ class SafetyModel:
         wd_cause = (watchdog_strobes != 0 and self.missed >= watchdog_strobes) or self.t >= self.trip_at
         estop_cause = not self.sync[1]
         safe = int(bool(self.fault_watchdog or self.fault_estop or wd_cause or estop_cause))
-        if safe:
-            self.armed = self.on = 0
+        if self.fault_watchdog or self.fault_estop or self.t >= self.trip_at or estop_cause:
+            self.armed = self.on = 0  # a strobe-watchdog trip through its flag, a cycle later
         out = {"safe": safe, "armed": self.armed, "drive_enable_n": 1 - self.on,
                "fault_watchdog": self.fault_watchdog, "fault_estop": self.fault_estop,
                "fault_seq": self.fault_seq}

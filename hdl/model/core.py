@@ -218,10 +218,10 @@ class ServoCoreModel:
     def _status(self):
         safe = self.safety.safe(self.now)
         tb, saf = self.timebase, self.safety
-        bits = {"irq_pending": tb.irq, "safe": safe, "drive_enable": int(saf.drive_on and not safe),
+        bits = {"irq_pending": tb.irq, "safe": safe, "drive_enable": saf.drive_on,
                 "fault_watchdog": saf.fault_watchdog, "fault_estop": saf.fault_estop,
                 "commit_pending": self.command.commit_pending, "bus_error": int(self.bank.bus_error != 0),
-                "dac_busy": int(self.dac.busy(self.now)), "armed": int(saf.armed and not safe),
+                "dac_busy": int(self.dac.busy(self.now)), "armed": saf.armed,
                 "watchdog_locked": self.bank.locked}
         lsb = self._status_lsb
         word = 0

@@ -157,8 +157,8 @@ class SafetyMonitorModel:
     def log_drive_enable(self, now: int) -> None:
         """Disarm on the safe state and log the drive level if it changed (the core calls this
         whenever it may have)."""
-        if self.safe(now):
-            self.armed = self.drive_on = 0
+        if self.fault_watchdog or self.fault_estop or now >= self.timeout_at or not self.estop_sync:
+            self.armed = self.drive_on = 0  # the strobe watchdog through its fault flag only
         if self.drive_on != self.logged_on:
             self.logged_on = self.drive_on
             self.drive_enable_changes.append((now, self.drive_on))
