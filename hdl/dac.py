@@ -1,7 +1,7 @@
 """AD5754R SPI master: init after reset (range, power-up, the power-up wait, 0 V on every channel),
 then one shift of every channel and one LDAC per ``start``; timing from the data-sheet minimums."""
 
-import math
+from collections.abc import Iterable
 
 from amaranth import Cat, Module, Mux, Signal, signed
 from amaranth.lib import data, wiring
@@ -72,10 +72,30 @@ _MAX_CHANNELS = 4
 
 # Maximal-length Fibonacci LFSR taps (1-based bit numbers, XAPP052) for the power-up wait: a
 # count that costs one XOR instead of an adder; its end is one compare with a build-time state.
-_LFSR_TAPS = {3: (3, 2), 4: (4, 3), 5: (5, 3), 6: (6, 5), 7: (7, 6), 8: (8, 6, 5, 4), 9: (9, 5),
-              10: (10, 7), 11: (11, 9), 12: (12, 6, 4, 1), 13: (13, 4, 3, 1), 14: (14, 5, 3, 1),
-              15: (15, 14), 16: (16, 15, 13, 4), 17: (17, 14), 18: (18, 11), 19: (19, 6, 2, 1),
-              20: (20, 17), 21: (21, 19), 22: (22, 21), 23: (23, 18), 24: (24, 23, 22, 17)}
+_LFSR_TAPS = {
+    3: (3, 2),
+    4: (4, 3),
+    5: (5, 3),
+    6: (6, 5),
+    7: (7, 6),
+    8: (8, 6, 5, 4),
+    9: (9, 5),
+    10: (10, 7),
+    11: (11, 9),
+    12: (12, 6, 4, 1),
+    13: (13, 4, 3, 1),
+    14: (14, 5, 3, 1),
+    15: (15, 14),
+    16: (16, 15, 13, 4),
+    17: (17, 14),
+    18: (18, 11),
+    19: (19, 6, 2, 1),
+    20: (20, 17),
+    21: (21, 19),
+    22: (22, 21),
+    23: (23, 18),
+    24: (24, 23, 22, 17),
+}
 
 
 def _lfsr_bits(count):
@@ -120,8 +140,11 @@ class DacTiming:
     def __init__(self, clk_hz, gap_extra_halves=None):
         t = {k: v for k, (v, _) in TABLE4_MIN_NS.items()}
         self.clk_hz = clk_hz
-        h_min = max(1, -(-_cycles(t["t1"], clk_hz) // 2),
-                    *(_cycles(t[k], clk_hz) for k in ("t2", "t3", "t4", "t5", "t7", "t8", "t11")))
+        h_min = max(
+            1,
+            -(-_cycles(t["t1"], clk_hz) // 2),
+            *(_cycles(t[k], clk_hz) for k in ("t2", "t3", "t4", "t5", "t7", "t8", "t11")),
+        )
         self.div_min = h_min - 1
         if gap_extra_halves is None:  # enough at the shortest H, so at every H
             gap = max(_cycles(t[k], clk_hz) for k in ("t6", "t9", "t10"))
@@ -142,16 +165,27 @@ class DacTiming:
         h = self.half_cycles(sclk_div)
         ns = 1e9 / self.clk_hz
         gap = (2 + self.gap_extra_halves) * h * ns
-        return {"t1": 2 * h * ns, "t2": h * ns, "t3": h * ns, "t4": h * ns, "t5": h * ns,
-                "t6": gap, "t7": h * ns, "t8": h * ns, "t9": gap, "t10": gap, "t11": h * ns}
+        return {
+            "t1": 2 * h * ns,
+            "t2": h * ns,
+            "t3": h * ns,
+            "t4": h * ns,
+            "t5": h * ns,
+            "t6": gap,
+            "t7": h * ns,
+            "t8": h * ns,
+            "t9": gap,
+            "t10": gap,
+            "t11": h * ns,
+        }
 
 
-def dac_timing(clk_hz=DEFAULT_CLK_HZ, gap_extra_halves=None) -> DacTiming:
+def dac_timing(clk_hz: int = DEFAULT_CLK_HZ, gap_extra_halves: int | None = None) -> DacTiming:
     """The master's timing at ``clk_hz`` (see :class:`DacTiming`)."""
     return DacTiming(clk_hz, gap_extra_halves)
 
 
-def check_timing(timing: DacTiming, sclk_divs=range(256)) -> None:
+def check_timing(timing: DacTiming, sclk_divs: Iterable[int] = range(256)) -> None:
     """Raise :class:`DacTimingError` naming the first Table 4 minimum the pins would violate at
     any of ``sclk_divs`` (every DAC_SCLK_DIV the 8-bit register allows)."""
     for div in sclk_divs:
@@ -160,7 +194,8 @@ def check_timing(timing: DacTiming, sclk_divs=range(256)) -> None:
             if got < need:
                 raise DacTimingError(
                     f"AD5754R {key} ({what}) needs >= {need} ns, the master gives {got:g} ns at "
-                    f"clk_hz={timing.clk_hz}, DAC_SCLK_DIV={div}")
+                    f"clk_hz={timing.clk_hz}, DAC_SCLK_DIV={div}"
+                )
 
 
 def frame_word(reg: int, addr: int, value: int) -> int:
@@ -179,8 +214,11 @@ def init_ldac_cycle(n_channels: int, sclk_div: int, timing: DacTiming | None = N
     cycle a ``reinit`` is served): two init frames, the power-up wait, then 0 V on every
     channel."""
     timing = timing or dac_timing()
-    return 2 * timing.frame_cycles(sclk_div) + timing.power_up_cycles + start_to_ldac_cycles(
-        n_channels, sclk_div, timing)
+    return (
+        2 * timing.frame_cycles(sclk_div)
+        + timing.power_up_cycles
+        + start_to_ldac_cycles(n_channels, sclk_div, timing)
+    )
 
 
 def init_cycles(n_channels: int, sclk_div: int, timing: DacTiming | None = None) -> int:
@@ -268,10 +306,14 @@ class Ad5754Master(wiring.Component):
     bits and the frame position flags are registered one clock early from next-value rules.
     """
 
-    def __init__(self, n_channels=4, *, clk_hz=DEFAULT_CLK_HZ, internal_reference=True,
-                 gap_extra_halves=None):
-        if isinstance(n_channels, bool) or not isinstance(n_channels, int) \
-                or not 1 <= n_channels <= _MAX_CHANNELS:
+    def __init__(
+        self, n_channels=4, *, clk_hz=DEFAULT_CLK_HZ, internal_reference=True, gap_extra_halves=None
+    ):
+        if (
+            isinstance(n_channels, bool)
+            or not isinstance(n_channels, int)
+            or not 1 <= n_channels <= _MAX_CHANNELS
+        ):
             self._MustUse__silence = True  # a rejected instance is not an unused design
             raise DacConfigError(f"n_channels must be an integer in 1..{_MAX_CHANNELS}, not {n_channels!r}")
         if not isinstance(internal_reference, bool):
@@ -296,18 +338,20 @@ class Ad5754Master(wiring.Component):
             frame_word(REG_RANGE, ADDR_ALL, RANGE_BIPOLAR_10V),
             frame_word(REG_POWER, 0, power_bits),
         )
-        super().__init__({
-            "codes": In(data.ArrayLayout(signed(DAC_CODE_BITS), n_channels)),
-            "start": In(1),
-            "reinit": In(1),
-            "sclk_div": In(8),
-            "sclk": Out(1, init=1),
-            "sdin": Out(1),
-            "sync_n": Out(1, init=1),
-            "ldac_n": Out(1, init=1),
-            "busy": Out(1, init=1),
-            "done": Out(1),
-        })
+        super().__init__(
+            {
+                "codes": In(data.ArrayLayout(signed(DAC_CODE_BITS), n_channels)),
+                "start": In(1),
+                "reinit": In(1),
+                "sclk_div": In(8),
+                "sclk": Out(1, init=1),
+                "sdin": Out(1),
+                "sync_n": Out(1, init=1),
+                "ldac_n": Out(1, init=1),
+                "busy": Out(1, init=1),
+                "done": Out(1),
+            }
+        )
 
     def elaborate(self, platform):
         m = Module()
@@ -320,31 +364,31 @@ class Ad5754Master(wiring.Component):
         s_idle = Signal(init=1)
         s_frame = Signal()
         s_ldac = Signal()
-        s_pu = Signal()              # the power-up wait after the init frames
+        s_pu = Signal()  # the power-up wait after the init frames
 
         hold = Signal(data.ArrayLayout(signed(DAC_CODE_BITS), n))
-        pending = Signal(init=1)     # the reset-time init
+        pending = Signal(init=1)  # the reset-time init
         frame = Signal(range(max(n, 2)))
         init_seq = Signal()
-        last_frame = Signal()        # frame == Mux(init_seq, 1, n - 1)
+        last_frame = Signal()  # frame == Mux(init_seq, 1, n - 1)
 
         # divider: rem counts H - 1 .. 0, tick = (rem == 0)
         div_lim = Signal(8)
-        lim_zero = Signal(init=1)    # div_lim == 0
+        lim_zero = Signal(init=1)  # div_lim == 0
         rem = Signal(8)
         tick = Signal(init=1)
 
         # half period in the frame, 0..last_half, and its decoded flags
         half = Signal(range(last_half + 1))
-        h_odd = Signal()             # half[0]
-        h_data = Signal(init=1)      # half < 47: SCLK edges that carry data
-        h_sclk = Signal(init=1)      # half < 48: SCLK changes or holds high (47: SYNC rises too)
-        h_last_rise = Signal()       # half == 47: the 24th rising edge, SYNC rises with it
-        h_next = Signal()            # half == last_half and another frame follows
-        h_seq_end = Signal()         # half == last_half of the sequence's last frame
-        f_sdin = Signal()            # h_next | (h_data & h_odd)
-        f_sclk = Signal(init=1)      # h_next | h_sclk
-        f_sync = Signal()            # h_next | h_last_rise
+        h_odd = Signal()  # half[0]
+        h_data = Signal(init=1)  # half < 47: SCLK edges that carry data
+        h_sclk = Signal(init=1)  # half < 48: SCLK changes or holds high (47: SYNC rises too)
+        h_last_rise = Signal()  # half == 47: the 24th rising edge, SYNC rises with it
+        h_next = Signal()  # half == last_half and another frame follows
+        h_seq_end = Signal()  # half == last_half of the sequence's last frame
+        f_sdin = Signal()  # h_next | (h_data & h_odd)
+        f_sclk = Signal(init=1)  # h_next | h_sclk
+        f_sync = Signal()  # h_next | h_last_rise
 
         # power-up wait: an LFSR from state 1 in the first wait cycle, pu_end in the W-th
         w = tm.power_up_cycles
@@ -365,7 +409,7 @@ class Ad5754Master(wiring.Component):
 
         init_req = s_idle & (pending | self.reinit)
         upd_req = s_idle & self.start & ~(pending | self.reinit)
-        pu_go = s_pu & pu_end        # the init's 0 V update begins
+        pu_go = s_pu & pu_end  # the init's 0 V update begins
         go = init_req | upd_req | pu_go  # a sequence begins: sample sclk_div
         step = s_frame & tick
         seq_end = step & h_seq_end
@@ -400,8 +444,10 @@ class Ad5754Master(wiring.Component):
         with m.If(go):
             m.d.sync += [frame.eq(0), init_seq.eq(init_req), last_frame.eq(~init_req & (n == 1))]
         with m.Elif(step & h_next):
-            m.d.sync += [frame.eq(frame + 1),
-                         last_frame.eq((frame + 1)[:len(frame)] == Mux(init_seq, 1, n - 1))]
+            m.d.sync += [
+                frame.eq(frame + 1),
+                last_frame.eq((frame + 1)[: len(frame)] == Mux(init_seq, 1, n - 1)),
+            ]
 
         # --- divider: free-running outside FRAME and LDAC too (unread there, reloaded by go) ---
         div_in = self.sclk_div
@@ -410,25 +456,43 @@ class Ad5754Master(wiring.Component):
         new_lim_zero = div_in == 0
         with m.If(go):
             m.d.sync += [div_lim.eq(div_in), lim_zero.eq(new_lim_zero)]
-        m.d.sync += [rem.eq(Mux(go | tick, Mux(go, div_in, div_lim), rem - 1)),
-                     tick.eq(Mux(go | tick, Mux(go, new_lim_zero, lim_zero), rem == 1))]
+        m.d.sync += [
+            rem.eq(Mux(go | tick, Mux(go, div_in, div_lim), rem - 1)),
+            tick.eq(Mux(go | tick, Mux(go, new_lim_zero, lim_zero), rem == 1)),
+        ]
 
         # --- position in the frame ---
         with m.If(begin):
-            m.d.sync += [half.eq(0), h_odd.eq(0), h_data.eq(1), h_sclk.eq(1), h_last_rise.eq(0),
-                         h_next.eq(0), h_seq_end.eq(0), f_sdin.eq(0),
-                         f_sclk.eq(1), f_sync.eq(0)]
+            m.d.sync += [
+                half.eq(0),
+                h_odd.eq(0),
+                h_data.eq(1),
+                h_sclk.eq(1),
+                h_last_rise.eq(0),
+                h_next.eq(0),
+                h_seq_end.eq(0),
+                f_sdin.eq(0),
+                f_sclk.eq(1),
+                f_sync.eq(0),
+            ]
         with m.Elif(step):
             ending = half == last_half - 1
             next_next = ending & ~last_frame
             data_next = half < 2 * FRAME_BITS - 2
             sclk_next = half < 2 * FRAME_BITS - 1
             last_rise_next = half == 2 * FRAME_BITS - 2
-            m.d.sync += [half.eq(half + 1), h_odd.eq(~h_odd), h_data.eq(data_next),
-                         h_sclk.eq(sclk_next), h_last_rise.eq(last_rise_next),
-                         h_next.eq(next_next), h_seq_end.eq(ending & last_frame),
-                         f_sdin.eq(next_next | (data_next & ~h_odd)), f_sclk.eq(next_next | sclk_next),
-                         f_sync.eq(next_next | last_rise_next)]
+            m.d.sync += [
+                half.eq(half + 1),
+                h_odd.eq(~h_odd),
+                h_data.eq(data_next),
+                h_sclk.eq(sclk_next),
+                h_last_rise.eq(last_rise_next),
+                h_next.eq(next_next),
+                h_seq_end.eq(ending & last_frame),
+                f_sdin.eq(next_next | (data_next & ~h_odd)),
+                f_sclk.eq(next_next | sclk_next),
+                f_sync.eq(next_next | last_rise_next),
+            ]
 
         # --- the frame's word ---
         held_code = hold.as_value().word_select(frame, DAC_CODE_BITS)
@@ -436,7 +500,7 @@ class Ad5754Master(wiring.Component):
         init_word = Mux(frame[0], self.init_words[1], self.init_words[0])
         shift = step & h_data & h_odd  # a rising SCLK edge that carries a bit
         with m.If(fresh):
-            m.d.sync += sreg.eq(Mux(init_seq, init_word, code_word)[:FRAME_BITS - 1])
+            m.d.sync += sreg.eq(Mux(init_seq, init_word, code_word)[: FRAME_BITS - 1])
         with m.Elif(shift):
             m.d.sync += sreg.eq(sreg << 1)
 

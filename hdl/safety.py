@@ -8,8 +8,14 @@ from amaranth.lib.wiring import In, Out
 from deltaservo.hdl.kept import kept, kept_eq
 from deltaservo.hdl.regmap import DEFAULT_WATCHDOG_STROBES, WATCHDOG_TIMEOUT_BITS
 
-__all__ = ["SafetyMonitor", "SafetyParameterError", "ESTOP_RESPONSE_CYCLES", "WATCHDOG_RESPONSE_CYCLES",
-           "WATCHDOG_STROBES_LATENCY_CYCLES", "timeout_trip_cycle"]
+__all__ = [
+    "SafetyMonitor",
+    "SafetyParameterError",
+    "ESTOP_RESPONSE_CYCLES",
+    "WATCHDOG_RESPONSE_CYCLES",
+    "WATCHDOG_STROBES_LATENCY_CYCLES",
+    "timeout_trip_cycle",
+]
 
 #: Cycles from the cycle in which ``estop_n`` reads 0 (set before the clock edge) to the first
 #: cycle with ``safe`` = 1: the 2-FF synchroniser. An asynchronous fall adds < 1 clock of phase.
@@ -149,36 +155,63 @@ class SafetyMonitor(wiring.Component):
         whose edge samples the pin low); a shorter low pulse is ignored. 0 and 1: no filter.
     """
 
-    def __init__(self, *, lookahead=False, watchdog_strobes_init=DEFAULT_WATCHDOG_STROBES,
-                 watchdog_timeout_cycles=1_000_000, estop_filter_cycles=0):
+    def __init__(
+        self,
+        *,
+        lookahead=False,
+        watchdog_strobes_init=DEFAULT_WATCHDOG_STROBES,
+        watchdog_timeout_cycles=1_000_000,
+        estop_filter_cycles=0,
+    ):
         if not isinstance(lookahead, bool):
             self._MustUse__silence = True  # a rejected instance is not an unused design
             raise SafetyParameterError(f"lookahead must be True or False, not {lookahead!r}")
-        if isinstance(watchdog_strobes_init, bool) or not isinstance(watchdog_strobes_init, int) \
-                or not 0 <= watchdog_strobes_init <= _U16_MAX:
+        if (
+            isinstance(watchdog_strobes_init, bool)
+            or not isinstance(watchdog_strobes_init, int)
+            or not 0 <= watchdog_strobes_init <= _U16_MAX
+        ):
             self._MustUse__silence = True
             raise SafetyParameterError(
-                f"watchdog_strobes_init must be an integer in 0..65535, not {watchdog_strobes_init!r}")
+                f"watchdog_strobes_init must be an integer in 0..65535, not {watchdog_strobes_init!r}"
+            )
         t_max = (1 << WATCHDOG_TIMEOUT_BITS) - 1
-        if isinstance(watchdog_timeout_cycles, bool) or not isinstance(watchdog_timeout_cycles, int) \
-                or not 1 <= watchdog_timeout_cycles <= t_max:
+        if (
+            isinstance(watchdog_timeout_cycles, bool)
+            or not isinstance(watchdog_timeout_cycles, int)
+            or not 1 <= watchdog_timeout_cycles <= t_max
+        ):
             self._MustUse__silence = True
             raise SafetyParameterError(
-                f"watchdog_timeout_cycles must be an integer in 1..{t_max}, not {watchdog_timeout_cycles!r}")
-        if isinstance(estop_filter_cycles, bool) or not isinstance(estop_filter_cycles, int) \
-                or not 0 <= estop_filter_cycles <= _U16_MAX:
+                f"watchdog_timeout_cycles must be an integer in 1..{t_max}, not {watchdog_timeout_cycles!r}"
+            )
+        if (
+            isinstance(estop_filter_cycles, bool)
+            or not isinstance(estop_filter_cycles, int)
+            or not 0 <= estop_filter_cycles <= _U16_MAX
+        ):
             self._MustUse__silence = True
             raise SafetyParameterError(
-                f"estop_filter_cycles must be an integer in 0..65535, not {estop_filter_cycles!r}")
+                f"estop_filter_cycles must be an integer in 0..65535, not {estop_filter_cycles!r}"
+            )
         self.estop_filter_cycles = estop_filter_cycles
         self.lookahead = lookahead
         self._wd_init = watchdog_strobes_init
         self.watchdog_timeout_cycles = watchdog_timeout_cycles
         members = {
-            "strobe": In(1), "applied": In(1), "seq": In(32), "watchdog_strobes": In(16),
-            "estop_n": In(1), "clear": In(1), "arm": In(1),
-            "safe": Out(1), "armed": Out(1), "drive_enable_n": Out(1, init=1), "fault_watchdog": Out(1),
-            "fault_estop": Out(1), "fault_seq": Out(32),
+            "strobe": In(1),
+            "applied": In(1),
+            "seq": In(32),
+            "watchdog_strobes": In(16),
+            "estop_n": In(1),
+            "clear": In(1),
+            "arm": In(1),
+            "safe": Out(1),
+            "armed": Out(1),
+            "drive_enable_n": Out(1, init=1),
+            "fault_watchdog": Out(1),
+            "fault_estop": Out(1),
+            "fault_seq": Out(32),
         }
         if lookahead:
             members["watchdog_strobes_next"] = In(16)

@@ -9,10 +9,18 @@ copies them to the outputs when LDAC falls, and converts output codes to volts i
 import random
 
 import pytest
-
-from deltaservo.hdl.dac import (TABLE4_MIN_NS, Ad5754Master, DacConfigError, DacTimingError, dac_timing,
-                                init_cycles, init_ldac_cycle, start_to_ldac_cycles)
 from amaranth_trace import run_trace, sample
+
+from deltaservo.hdl.dac import (
+    TABLE4_MIN_NS,
+    Ad5754Master,
+    DacConfigError,
+    DacTimingError,
+    dac_timing,
+    init_cycles,
+    init_ldac_cycle,
+    start_to_ldac_cycles,
+)
 
 PINS = ("sclk", "sdin", "sync_n", "ldac_n", "busy", "done")
 
@@ -24,8 +32,13 @@ POWER_ABCD_REF = 0b0_0_010_000 << 16 | 0b1_1111  # PUref, PUd, PUc, PUb, PUa
 def run_dac(n_cycles, stimulus=None, **kwargs):
     """Run the master from reset; ``stimulus(cycle) -> {input: value}``; return per-cycle pins."""
     dut = Ad5754Master(**kwargs)
-    return run_trace(dut, n_cycles, stimulus or (lambda cycle: {}), lambda ctx: sample(ctx, dut, PINS),
-                     clock_period_s=20e-9)
+    return run_trace(
+        dut,
+        n_cycles,
+        stimulus or (lambda cycle: {}),
+        lambda ctx: sample(ctx, dut, PINS),
+        clock_period_s=20e-9,
+    )
 
 
 class Ad5754rModel:
@@ -186,6 +199,7 @@ INIT_END = init_cycles(4, 0)
 
 def stim_start_at(cycle0, codes, sclk_div=0, later=None):
     """Start once at ``cycle0`` with ``codes``; ``later`` = (cycle, codes) changes codes after."""
+
     def stimulus(cycle):
         out = {"sclk_div": sclk_div, "start": int(cycle == cycle0)}
         if cycle == 0:
@@ -193,6 +207,7 @@ def stim_start_at(cycle0, codes, sclk_div=0, later=None):
         if later is not None and cycle == later[0]:
             out["codes"] = later[1]
         return out
+
     return stimulus
 
 
@@ -218,7 +233,9 @@ def test_all_codes_reach_input_registers_and_outputs_change_only_at_ldac_all_at_
 def test_frame_timing_scales_with_sclk_div_and_meets_every_table_4_minimum(sclk_div):
     h = sclk_div + 1
     t0 = init_cycles(4, sclk_div)
-    trace = run_dac(t0 + 1 + 4 * frame_cycles(h) + 3 * h, stim_start_at(t0, [0x1234, -2, 77, -30000], sclk_div))
+    trace = run_dac(
+        t0 + 1 + 4 * frame_cycles(h) + 3 * h, stim_start_at(t0, [0x1234, -2, 77, -30000], sclk_div)
+    )
     sclk = [t["sclk"] for t in trace]
     sync_n = [t["sync_n"] for t in trace]
     sdin = [t["sdin"] for t in trace]
@@ -229,7 +246,7 @@ def test_frame_timing_scales_with_sclk_div_and_meets_every_table_4_minimum(sclk_
     # SDIN never changes at a falling SCLK edge (stable H clocks before and after it).
     falls = [c for c in edges if sclk[c] == 0]
     for c in falls:
-        assert sdin[c - h:c + h] == [sdin[c]] * (2 * h)
+        assert sdin[c - h : c + h] == [sdin[c]] * (2 * h)
     # Each frame: SYNC low 48·H clocks, H before the first fall, H after the 24th.
     sync_falls = [c for c in range(1, len(trace)) if sync_n[c - 1] == 1 and sync_n[c] == 0]
     sync_rises = [c for c in range(1, len(trace)) if sync_n[c - 1] == 0 and sync_n[c] == 1]
@@ -249,8 +266,19 @@ def test_frame_timing_scales_with_sclk_div_and_meets_every_table_4_minimum(sclk_
     assert low == list(range(sync_rises[-1] + gap, sync_rises[-1] + gap + h))
     assert [c for c, t in enumerate(trace) if t["done"]][-1] == low[-1] + 1
     # the data-sheet minimums, in ns, from these pin times
-    got = {"t1": 2 * h, "t2": h, "t3": h, "t4": h, "t5": h, "t6": min(gaps), "t7": h, "t8": h,
-           "t9": gap, "t10": gap, "t11": len(low)}
+    got = {
+        "t1": 2 * h,
+        "t2": h,
+        "t3": h,
+        "t4": h,
+        "t5": h,
+        "t6": min(gaps),
+        "t7": h,
+        "t8": h,
+        "t9": gap,
+        "t10": gap,
+        "t11": len(low),
+    }
     for key, (need_ns, _) in TABLE4_MIN_NS.items():
         assert got[key] * CLK_NS >= need_ns, key
 
@@ -261,22 +289,26 @@ def test_start_to_ldac_latency_is_one_plus_a_frame_per_channel(n_channels, sclk_
     t0 = init_cycles(n_channels, sclk_div) + 5
     expected = 1 + n_channels * frame_cycles(h)  # register stage + n frames
     assert expected == start_to_ldac_cycles(n_channels, sclk_div)
-    trace = run_dac(t0 + expected + 2 * h + 2,
-                    stim_start_at(t0, list(range(1, n_channels + 1)), sclk_div),
-                    n_channels=n_channels)
+    trace = run_dac(
+        t0 + expected + 2 * h + 2,
+        stim_start_at(t0, list(range(1, n_channels + 1)), sclk_div),
+        n_channels=n_channels,
+    )
     assert first(trace, "sync_n", 0, t0) == t0 + 1
     assert first(trace, "ldac_n", 0, t0) - t0 == expected
     done = [c for c, t in enumerate(trace) if t["done"] and c > t0]
     assert done == [t0 + expected + h]
     assert all(trace[c]["busy"] for c in range(t0 + 1, done[0])) and not trace[done[0]]["busy"]
     model = receive(trace)
-    assert [w >> 16 for _, w in model.frames[2 + n_channels:]] == list(range(n_channels))  # A, B, ...
+    assert [w >> 16 for _, w in model.frames[2 + n_channels :]] == list(range(n_channels))  # A, B, ...
 
 
 def test_codes_are_sampled_at_start_and_later_changes_do_not_leak_into_the_update():
     t0 = INIT_END
-    trace = run_dac(t0 + 4 * frame_cycles(1) + 10,
-                    stim_start_at(t0, [100, 200, 300, 400], later=(t0 + 1, [-1, -2, -3, -4])))
+    trace = run_dac(
+        t0 + 4 * frame_cycles(1) + 10,
+        stim_start_at(t0, [100, 200, 300, 400], later=(t0 + 1, [-1, -2, -3, -4])),
+    )
     model = receive(trace)
     assert [w & 0xFFFF for _, w in model.frames[6:]] == [100, 200, 300, 400]
 
@@ -292,7 +324,10 @@ def test_start_while_an_update_runs_is_ignored():
     t0 = INIT_END + 1
 
     def stimulus(cycle):
-        out = {"start": int(cycle in (t0, t0 + 50)), "codes": [1, 2, 3, 4] if cycle < t0 + 50 else [9, 9, 9, 9]}
+        out = {
+            "start": int(cycle in (t0, t0 + 50)),
+            "codes": [1, 2, 3, 4] if cycle < t0 + 50 else [9, 9, 9, 9],
+        }
         return out
 
     trace = run_dac(t0 + 2 * 4 * frame_cycles(1) + 20, stimulus)
@@ -313,7 +348,9 @@ def test_back_to_back_starts_each_give_one_ldac_with_their_own_codes():
 
     trace = run_dac(t0 + 3 * period + 5, stimulus)
     model = receive(trace)
-    assert [c for c, t in enumerate(trace) if t["done"] and c > t0] == [t0 + period * (k + 1) for k in range(3)]
+    assert [c for c, t in enumerate(trace) if t["done"] and c > t0] == [
+        t0 + period * (k + 1) for k in range(3)
+    ]
     assert len(model.ldac_falls) == 1 + 3
     assert model.output_changes[-1][1] == tuple(10.0 * c / 32768 for c in [2, -2, 2000, -2000])
 
@@ -326,8 +363,11 @@ def test_constructor_rejects_channel_counts_the_chip_does_not_have(bad):
 
 
 def test_a_sync_gap_too_short_for_t6_is_a_one_line_build_error_naming_it():
-    with pytest.raises(DacTimingError, match=r"^AD5754R t6 \(minimum SYNC high time\) needs >= 100 ns, "
-                                             r"the master gives 40 ns at clk_hz=50000000, DAC_SCLK_DIV=0$"):
+    with pytest.raises(
+        DacTimingError,
+        match=r"^AD5754R t6 \(minimum SYNC high time\) needs >= 100 ns, "
+        r"the master gives 40 ns at clk_hz=50000000, DAC_SCLK_DIV=0$",
+    ):
         Ad5754Master(gap_extra_halves=0)
 
 

@@ -4,11 +4,16 @@ import random
 
 import pytest
 from amaranth.sim import Simulator
-
-from deltaservo.hdl.safety import (ESTOP_RESPONSE_CYCLES, WATCHDOG_RESPONSE_CYCLES, WATCHDOG_STROBES_LATENCY_CYCLES,
-                                   SafetyMonitor, timeout_trip_cycle)
 from amaranth_trace import run_trace, sample
+
 from deltaservo.hdl.regmap import DEFAULT_WATCHDOG_STROBES
+from deltaservo.hdl.safety import (
+    ESTOP_RESPONSE_CYCLES,
+    WATCHDOG_RESPONSE_CYCLES,
+    WATCHDOG_STROBES_LATENCY_CYCLES,
+    SafetyMonitor,
+    timeout_trip_cycle,
+)
 
 OUTPUTS = ("safe", "armed", "drive_enable_n", "fault_watchdog", "fault_estop", "fault_seq")
 #: clock watchdog T of the short tests: beyond their length unless a test sets it
@@ -26,8 +31,12 @@ def run_cycles(stimulus, n_cycles, timeout_init=LONG_TIMEOUT):
     """Per cycle: apply ``stimulus(cycle)`` over the defaults, record outputs, tick."""
     dut = SafetyMonitor(watchdog_timeout_cycles=timeout_init)
     defaults = {"applied": 0, "estop_n": 1, "clear": 0, "watchdog_strobes": 0, "arm": 0}
-    return run_trace(dut, n_cycles, lambda cycle: defaults | timebase_inputs(cycle) | stimulus(cycle),
-                     lambda ctx: sample(ctx, dut, OUTPUTS))
+    return run_trace(
+        dut,
+        n_cycles,
+        lambda cycle: defaults | timebase_inputs(cycle) | stimulus(cycle),
+        lambda ctx: sample(ctx, dut, OUTPUTS),
+    )
 
 
 def first(trace, name, value=1, start=0):
@@ -57,9 +66,14 @@ class SafetyModel:
         safe = int(bool(self.fault_watchdog or self.fault_estop or wd_cause or estop_cause))
         if self.fault_watchdog or self.fault_estop or self.t >= self.trip_at or estop_cause:
             self.armed = self.on = 0  # a strobe-watchdog trip through its flag, a cycle later
-        out = {"safe": safe, "armed": self.armed, "drive_enable_n": 1 - self.on,
-               "fault_watchdog": self.fault_watchdog, "fault_estop": self.fault_estop,
-               "fault_seq": self.fault_seq}
+        out = {
+            "safe": safe,
+            "armed": self.armed,
+            "drive_enable_n": 1 - self.on,
+            "fault_watchdog": self.fault_watchdog,
+            "fault_estop": self.fault_estop,
+            "fault_seq": self.fault_seq,
+        }
         self.on = int(self.on or (self.armed and applied))
         self.armed = int(self.armed or arm)
         if applied:
@@ -86,8 +100,7 @@ def test_watchdog_trips_exactly_after_n_periods_without_an_applied_commit(n_stro
     last_applied = 44  # phase 4 of periods 0 .. 4; periods 5, 6, ... stay empty
 
     def stimulus(cycle):
-        return {"watchdog_strobes": n_strobes,
-                "applied": int(cycle % PERIOD == 4 and cycle <= last_applied)}
+        return {"watchdog_strobes": n_strobes, "applied": int(cycle % PERIOD == 4 and cycle <= last_applied)}
 
     trace = run_cycles(stimulus, 50 + PERIOD * n_strobes + 5)
     tripping_strobe_cycle = 50 + PERIOD * n_strobes  # ends the N-th empty period
@@ -100,8 +113,7 @@ def test_watchdog_trips_exactly_after_n_periods_without_an_applied_commit(n_stro
 
 
 def test_applied_in_the_strobe_cycle_counts_for_the_period_that_strobe_ends():
-    trace = run_cycles(lambda c: {"watchdog_strobes": 1, "applied": int(c % PERIOD == 0 and c > 0)},
-                       200)
+    trace = run_cycles(lambda c: {"watchdog_strobes": 1, "applied": int(c % PERIOD == 0 and c > 0)}, 200)
     assert not any(out["safe"] for out in trace)
 
 
@@ -149,7 +161,7 @@ def test_estop_clear_is_refused_while_the_pin_is_held_and_accepted_once_it_is_re
     # The released level reaches the synchroniser output 2 edges later: clear at release + 2 wins.
     assert first(trace, "fault_estop", 0, start=8) == release + 3
     assert first(trace, "safe", 0, start=8) == release + 3
-    assert all(out["safe"] == 0 for out in trace[release + 3:])
+    assert all(out["safe"] == 0 for out in trace[release + 3 :])
 
 
 def test_watchdog_clear_is_refused_until_commands_resume_and_then_accepted():
@@ -168,8 +180,12 @@ def test_watchdog_clear_is_refused_until_commands_resume_and_then_accepted():
 
 def test_fault_seq_keeps_the_first_fault_until_every_fault_is_cleared():
     def stimulus(cycle):
-        return {"watchdog_strobes": 1, "estop_n": int(not 3 <= cycle < 6),
-                "applied": int(cycle in (2, 45, 55)), "clear": int(cycle in (30, 58))}
+        return {
+            "watchdog_strobes": 1,
+            "estop_n": int(not 3 <= cycle < 6),
+            "applied": int(cycle in (2, 45, 55)),
+            "clear": int(cycle in (30, 58)),
+        }
 
     trace = run_cycles(stimulus, 80)
     assert trace[6]["fault_estop"] == 1 and trace[6]["fault_seq"] == 1  # recorded in cycle 5
@@ -189,8 +205,11 @@ def test_random_stimulus_matches_the_cycle_model():
         if rng.random() < 0.01:
             estop_n ^= 1
         entry = timebase_inputs(cycle) | {
-            "applied": int(rng.random() < 0.06), "watchdog_strobes": 2 if cycle < 2000 else 1,
-            "estop_n": estop_n, "clear": int(rng.random() < 0.05)}
+            "applied": int(rng.random() < 0.06),
+            "watchdog_strobes": 2 if cycle < 2000 else 1,
+            "estop_n": estop_n,
+            "clear": int(rng.random() < 0.05),
+        }
         inputs.append(entry)
 
     trace = run_cycles(lambda c: inputs[c], len(inputs))
@@ -237,9 +256,16 @@ def test_lookahead_mode_matches_the_cycle_model_with_watchdog_strobes_changing_a
     for cycle in range(n_cycles):
         if rng.random() < 0.005:
             estop_n ^= 1
-        inputs.append(timebase_inputs(cycle) | {
-            "applied": int(rng.random() < 0.04), "watchdog_strobes": limits[cycle],
-            "estop_n": estop_n, "clear": int(rng.random() < 0.05), "arm": int(rng.random() < 0.05)})
+        inputs.append(
+            timebase_inputs(cycle)
+            | {
+                "applied": int(rng.random() < 0.04),
+                "watchdog_strobes": limits[cycle],
+                "estop_n": estop_n,
+                "clear": int(rng.random() < 0.05),
+                "arm": int(rng.random() < 0.05),
+            }
+        )
 
     dut = SafetyMonitor(lookahead=True, watchdog_strobes_init=limits[0])
     trace = []
@@ -267,11 +293,14 @@ def test_lookahead_must_be_a_bool():
 
 
 def test_watchdog_strobes_init_out_of_range_is_a_one_line_error():
-    with pytest.raises(ValueError, match=r"^watchdog_strobes_init must be an integer in 0..65535, not 70000$"):
+    with pytest.raises(
+        ValueError, match=r"^watchdog_strobes_init must be an integer in 0..65535, not 70000$"
+    ):
         SafetyMonitor(lookahead=True, watchdog_strobes_init=70000)
 
 
 # --- drive enable: off from reset and after any fault until arm + a fresh applied set ---------
+
 
 def test_drive_enable_n_stays_high_from_reset_with_no_firmware_and_commits_alone_do_not_enable():
     trace = run_cycles(lambda c: {"applied": int(c % PERIOD == 4)}, 100)
@@ -290,8 +319,12 @@ def test_safe_drops_the_drive_in_the_same_cycle_and_clear_alone_never_brings_it_
     press, release, clear = 30, 40, 50
 
     def stimulus(c):
-        return {"arm": int(c in (5, 60)), "applied": int(c % PERIOD == 8),
-                "estop_n": int(not press <= c < release), "clear": int(c == clear)}
+        return {
+            "arm": int(c in (5, 60)),
+            "applied": int(c % PERIOD == 8),
+            "estop_n": int(not press <= c < release),
+            "clear": int(c == clear),
+        }
 
     trace = run_cycles(stimulus, 100)
     assert first(trace, "drive_enable_n", 0) == 9
@@ -307,12 +340,14 @@ def test_safe_drops_the_drive_in_the_same_cycle_and_clear_alone_never_brings_it_
 
 
 def test_arm_while_safe_is_refused():
-    trace = run_cycles(lambda c: {"estop_n": int(c >= 20), "arm": int(c == 10),
-                                  "applied": int(c % PERIOD == 4)}, 60)
+    trace = run_cycles(
+        lambda c: {"estop_n": int(c >= 20), "arm": int(c == 10), "applied": int(c % PERIOD == 4)}, 60
+    )
     assert all(out["armed"] == 0 and out["drive_enable_n"] == 1 for out in trace)
 
 
 # --- clock watchdog: counts clocks from reset, needs no strobe, cannot be disabled ------------
+
 
 @pytest.mark.parametrize("timeout", [1, 7, 40])
 def test_clock_watchdog_trips_t_cycles_after_reset_with_no_strobe_and_the_strobe_watchdog_off(timeout):
@@ -324,8 +359,11 @@ def test_clock_watchdog_trips_t_cycles_after_reset_with_no_strobe_and_the_strobe
 @pytest.mark.parametrize("timeout", [31, 45, 300])
 def test_clock_watchdog_trips_t_plus_one_after_the_last_applied_set(timeout):
     last = 30  # applied sets at 10, 20, 30 restart the count; T > 30, so none trips before
-    trace = run_cycles(lambda c: {"strobe": 0, "applied": int(c in (10, 20, last))},
-                       last + timeout + 10, timeout_init=timeout)
+    trace = run_cycles(
+        lambda c: {"strobe": 0, "applied": int(c in (10, 20, last))},
+        last + timeout + 10,
+        timeout_init=timeout,
+    )
     assert first(trace, "safe") == last + 1 + timeout == timeout_trip_cycle(last, timeout)
 
 
@@ -333,6 +371,7 @@ def test_clock_watchdog_expiry_state_is_found_for_the_longest_timeout():
     """T = 2^24 - 1 (the register's width): the LFSR's expiry state is one step before the seed
     comes round again, and the compare still matches only after T steps."""
     from deltaservo.hdl.safety import _LFSR_SEED, _lfsr_jump, _lfsr_step
+
     t_max = (1 << 24) - 1
     assert _lfsr_step(_lfsr_jump(_LFSR_SEED, t_max - 1)) == _LFSR_SEED
     seen, s = set(), _LFSR_SEED
@@ -343,8 +382,9 @@ def test_clock_watchdog_expiry_state_is_found_for_the_longest_timeout():
 
 
 def test_clock_watchdog_trip_is_cleared_only_after_a_new_applied_set():
-    trace = run_cycles(lambda c: {"strobe": 0, "clear": int(c in (30, 45)), "applied": int(c == 40)},
-                       60, timeout_init=20)
+    trace = run_cycles(
+        lambda c: {"strobe": 0, "clear": int(c in (30, 45)), "applied": int(c == 40)}, 60, timeout_init=20
+    )
     assert first(trace, "fault_watchdog") == 21
     assert trace[31]["fault_watchdog"] == 1  # cause persists at the first clear
     assert first(trace, "fault_watchdog", 0, start=21) == 46
@@ -356,9 +396,16 @@ def test_random_stimulus_with_arm_and_clock_watchdog_matches_the_cycle_model():
     for cycle in range(3000):
         if rng.random() < 0.004:
             estop_n ^= 1
-        inputs.append(timebase_inputs(cycle) | {
-            "applied": int(rng.random() < 0.03), "watchdog_strobes": rng.choice([0, 3]) if cycle % 500 == 0 else 3,
-            "estop_n": estop_n, "clear": int(rng.random() < 0.05), "arm": int(rng.random() < 0.05)})
+        inputs.append(
+            timebase_inputs(cycle)
+            | {
+                "applied": int(rng.random() < 0.03),
+                "watchdog_strobes": rng.choice([0, 3]) if cycle % 500 == 0 else 3,
+                "estop_n": estop_n,
+                "clear": int(rng.random() < 0.05),
+                "arm": int(rng.random() < 0.05),
+            }
+        )
     for cycle in range(1, 3000):  # hold watchdog_strobes between the 500-cycle changes
         if cycle % 500:
             inputs[cycle]["watchdog_strobes"] = inputs[cycle - 1]["watchdog_strobes"]
@@ -370,21 +417,24 @@ def test_random_stimulus_with_arm_and_clock_watchdog_matches_the_cycle_model():
 
 
 def test_watchdog_timeout_out_of_range_is_a_one_line_error():
-    with pytest.raises(ValueError, match=r"^watchdog_timeout_cycles must be an integer in 1..16777215, not 0$"):
+    with pytest.raises(
+        ValueError, match=r"^watchdog_timeout_cycles must be an integer in 1..16777215, not 0$"
+    ):
         SafetyMonitor(watchdog_timeout_cycles=0)
 
 
 @pytest.mark.parametrize("n_filter", [2, 4])
 def test_estop_filter_ignores_low_pulses_shorter_than_n_and_trips_on_n(n_filter):
     def stimulus(c):
-        short = 10 <= c < 10 + n_filter - 1   # one clock too short
-        long_ = 40 <= c < 40 + n_filter       # exactly N
+        short = 10 <= c < 10 + n_filter - 1  # one clock too short
+        long_ = 40 <= c < 40 + n_filter  # exactly N
         return {"estop_n": int(not (short or long_))}
 
     dut = SafetyMonitor(watchdog_timeout_cycles=LONG_TIMEOUT, estop_filter_cycles=n_filter)
     defaults = {"applied": 0, "clear": 0, "watchdog_strobes": 0, "arm": 0}
-    trace = run_trace(dut, 80, lambda c: defaults | timebase_inputs(c) | stimulus(c),
-                      lambda ctx: sample(ctx, dut, OUTPUTS))
+    trace = run_trace(
+        dut, 80, lambda c: defaults | timebase_inputs(c) | stimulus(c), lambda ctx: sample(ctx, dut, OUTPUTS)
+    )
     assert all(trace[c]["safe"] == 0 for c in range(40))
     assert first(trace, "safe") == 40 + ESTOP_RESPONSE_CYCLES + n_filter - 1
 

@@ -30,8 +30,21 @@ class DacModel:
     (``updates``). ``sclk_div`` is the DAC_SCLK_DIV word the bank drives.
     """
 
-    __slots__ = ("n_dacs", "channels", "sclk_div", "owed", "start", "reinit_owed", "reinit", "idle_from",
-                 "power_up_go", "power_words", "timing", "updates", "frames")
+    __slots__ = (
+        "n_dacs",
+        "channels",
+        "sclk_div",
+        "owed",
+        "start",
+        "reinit_owed",
+        "reinit",
+        "idle_from",
+        "power_up_go",
+        "power_words",
+        "timing",
+        "updates",
+        "frames",
+    )
 
     def __init__(self, n_dacs: int, n_axes: int, sclk_div: int, clk_hz: int, internal_reference: bool = True):
         self.n_dacs = n_dacs
@@ -42,8 +55,10 @@ class DacModel:
         self.start = [0] * n_dacs
         self.reinit_owed = [0] * n_dacs
         self.reinit = [0] * n_dacs
-        self.power_words = [frame_word(REG_POWER, 0, (1 << n_ch) - 1 | (1 << PU_REF_BIT if internal_reference else 0))
-                            for n_ch in self.channels]
+        self.power_words = [
+            frame_word(REG_POWER, 0, (1 << n_ch) - 1 | (1 << PU_REF_BIT if internal_reference else 0))
+            for n_ch in self.channels
+        ]
         self.idle_from: list[float] = [NEVER] * n_dacs  # first cycle a start can be served
         self.power_up_go: list[float] = [NEVER] * n_dacs  # cycle the init's 0 V update is served
         self.updates: list[DacUpdate] = []
@@ -77,7 +92,7 @@ class DacModel:
             start, re = self.start[j], self.reinit[j]
             if start:
                 lo, n_ch = j * DAC_CHANNELS, self.channels[j]
-                self._serve(j, now, (0,) * n_ch if off else active[lo:lo + n_ch])
+                self._serve(j, now, (0,) * n_ch if off else active[lo : lo + n_ch])
             elif re:
                 self._init(j, now)
             elif self.power_up_go[j] == now:

@@ -41,8 +41,7 @@ import re
 from deltaservo.common.numbers import is_int
 from deltaservo.hdl.top import DAC_CHANNELS
 
-__all__ = ["TB_NAME", "RESET_CYCLES", "quadrature_pins", "half_period_ps", "render_tb_top",
-           "comb_kick"]
+__all__ = ["TB_NAME", "RESET_CYCLES", "quadrature_pins", "half_period_ps", "render_tb_top", "comb_kick"]
 
 #: module name of the testbench top
 TB_NAME = "cosim_tb"
@@ -60,9 +59,9 @@ def half_period_ps(clk_hz: int) -> int:
     """Half clock period in ps; ValueError unless it is a whole number of ps (timescale 1 ns/1 ps)."""
     if not is_int(clk_hz) or clk_hz <= 0:
         raise ValueError(f"clk_hz must be a positive integer, not {clk_hz!r}")
-    if (10 ** 12) % (2 * clk_hz):
+    if (10**12) % (2 * clk_hz):
         raise ValueError(f"clk_hz={clk_hz} has a half period that is not a whole number of ps")
-    return 10 ** 12 // (2 * clk_hz)
+    return 10**12 // (2 * clk_hz)
 
 
 _MODULE = re.compile(r"^module\s+(\\\S+|\w+)\s*\(", re.M)
@@ -84,7 +83,7 @@ def comb_kick(core_verilog: str, top: str, instance: str = "dut") -> str:
     mods = list(_MODULE.finditer(core_verilog))
     for i, m in enumerate(mods):
         name = m.group(1).lstrip("\\")
-        body = core_verilog[m.end():mods[i + 1].start() if i + 1 < len(mods) else len(core_verilog)]
+        body = core_verilog[m.end() : mods[i + 1].start() if i + 1 < len(mods) else len(core_verilog)]
         trig = _TRIGGER.search(body)
         if trig is None or not (name == top or name.startswith(top + ".")):
             continue
@@ -92,8 +91,7 @@ def comb_kick(core_verilog: str, top: str, instance: str = "dut") -> str:
         lines.append(f"    {'.'.join(parts)}.{trig.group(1)} = 1'b1;")
     if not lines:
         return ""
-    return ("`ifndef VERILATOR\n  initial begin\n    #0.001;\n" + "\n".join(lines)
-            + "\n  end\n`endif")
+    return "`ifndef VERILATOR\n  initial begin\n    #0.001;\n" + "\n".join(lines) + "\n  end\n`endif"
 
 
 def _axis_block(i: int) -> str:
@@ -168,7 +166,8 @@ def _dac_logic(j: int, n_ch: int) -> str:
     all_data = " ".join(f"din_{j}_{k} <= dsh_{j}[15:0];" for k in ch)
     one_data = "\n".join(f"                  3'd{k}: din_{j}_{k} <= dsh_{j}[15:0];" for k in ch)
     ldac = " ".join(f"dout_{j}_{k} <= din_{j}_{k};" for k in ch)
-    lines = [f"""
+    lines = [
+        f"""
   // AD5754R receiver {j}: clocked sampling of the core's registered SPI pins (they all change on
   // posedges), so a frame bit is the SDIN level in the cycle SCLK reads low for the first time
 {regs}
@@ -215,7 +214,8 @@ def _dac_logic(j: int, n_ch: int) -> str:
   end
   // LDAC: its falling edge updates every DAC register at once (asynchronous, as on the chip), so
   // the codes read in the middle of cycle c include an LDAC that began in cycle c
-  always @(negedge dac_ldac_n[{j}]) begin {ldac} end"""]
+  always @(negedge dac_ldac_n[{j}]) begin {ldac} end"""
+    ]
     for k in range(n_ch):
         c = j * DAC_CHANNELS + k
         lines.append(f"  assign dac_code[{16 * c + 15}:{16 * c}] = dout_{j}_{k};")
@@ -230,9 +230,16 @@ def _pwm_logic(i: int) -> str:
   always @(posedge clk) if (pwm_h[{i}]) pwm_acc_{i} <= pwm_acc_{i} + (pwm_dir[{i}] ? -32'sd1 : 32'sd1);"""
 
 
-def render_tb_top(n_axes: int, clk_hz: int, has_dac: bool, has_pwm: bool, addr_width: int,
-                  dut_name: str = "deltaservo_top", core_verilog: str | None = None,
-                  naive: bool = False) -> str:
+def render_tb_top(
+    n_axes: int,
+    clk_hz: int,
+    has_dac: bool,
+    has_pwm: bool,
+    addr_width: int,
+    dut_name: str = "deltaservo_top",
+    core_verilog: str | None = None,
+    naive: bool = False,
+) -> str:
     """Verilog text of :data:`TB_NAME` around the core module ``dut_name`` of one build
     (``core_verilog``, if given, adds the Icarus :func:`comb_kick` for it).
 
@@ -243,7 +250,7 @@ def render_tb_top(n_axes: int, clk_hz: int, has_dac: bool, has_pwm: bool, addr_w
     half_ps = half_period_ps(clk_hz)
     n_dacs = -(-n_axes // DAC_CHANNELS) if has_dac else 0
     ports = [
-        "  input  wire [%d:0] bus_adr," % (addr_width - 1),
+        f"  input  wire [{addr_width - 1}:0] bus_adr,",
         "  input  wire [31:0] bus_dat_w,",
         "  input  wire [3:0]  bus_sel,",
         "  input  wire bus_cyc,",
@@ -253,8 +260,11 @@ def render_tb_top(n_axes: int, clk_hz: int, has_dac: bool, has_pwm: bool, addr_w
         f"  input  wire [{n_axes - 1}:0] enc_index_in,",
     ]
     if naive:
-        ports += ["  input  wire clk,", f"  input  wire [{n_axes - 1}:0] enc_a_in,",
-                  f"  input  wire [{n_axes - 1}:0] enc_b_in,"]
+        ports += [
+            "  input  wire clk,",
+            f"  input  wire [{n_axes - 1}:0] enc_a_in,",
+            f"  input  wire [{n_axes - 1}:0] enc_b_in,",
+        ]
     else:
         ports += [f"  input  wire [{n_axes - 1}:0] enc_load,", f"  input  wire [{n_axes - 1}:0] inj_load,"]
         ports += [_axis_block(i) for i in range(n_axes)]
@@ -262,12 +272,22 @@ def render_tb_top(n_axes: int, clk_hz: int, has_dac: bool, has_pwm: bool, addr_w
     ports.append("  output wire bus_ack,")
     ports.append("  output wire irq,")
     ports.append("  output wire drive_enable")
-    body = [f"""// {TB_NAME}: co-simulation testbench top generated by deltaservo.sim.cosim.tb_top; do not edit.
+    body = [
+        f"""// {TB_NAME}: co-simulation testbench top generated by deltaservo.sim.cosim.tb_top; do not edit.
 // clock {clk_hz} Hz (half period {half_ps} ps), {n_axes} axes, dac={int(has_dac)}, pwm={int(has_pwm)}{
-    ", naive: clock and encoder pins driven from Python" if naive else ""}
-module {TB_NAME} (""", "\n".join(ports), ");", ("" if naive else f"""
+            ", naive: clock and encoder pins driven from Python" if naive else ""
+        }
+module {TB_NAME} (""",
+        "\n".join(ports),
+        ");",
+        (
+            ""
+            if naive
+            else f"""
   reg clk = 0;
-  always #({half_ps / 1000:.3f}) clk = ~clk;""") + f"""
+  always #({half_ps / 1000:.3f}) clk = ~clk;"""
+        )
+        + f"""
   reg [63:0] raw_cycle = 0;
   always @(posedge clk) raw_cycle <= raw_cycle + 64'd1;
   wire rst = raw_cycle < {RESET_CYCLES};
@@ -276,7 +296,8 @@ module {TB_NAME} (""", "\n".join(ports), ");", ("" if naive else f"""
   wire [{n_axes - 1}:0] enc_a, enc_b;
   // the core's drive enable pin is active low; the harness reads the enable level
   wire drive_enable_n;
-  assign drive_enable = ~drive_enable_n;"""]
+  assign drive_enable = ~drive_enable_n;""",
+    ]
     if has_dac:
         body.append(f"""  wire [{n_dacs - 1}:0] dac_sclk, dac_sdin, dac_sync_n, dac_ldac_n;
   wire [{16 * n_axes - 1}:0] dac_code;
@@ -285,14 +306,30 @@ module {TB_NAME} (""", "\n".join(ports), ");", ("" if naive else f"""
     if has_pwm:
         body.append(f"  wire [{n_axes - 1}:0] pwm_h, pwm_l, pwm_dir;")
     conns = [
-        ".clk(clk)", ".rst(rst)", ".bus__adr(bus_adr)", ".bus__dat_w(bus_dat_w)",
-        ".bus__sel(bus_sel)", ".bus__cyc(bus_cyc)", ".bus__stb(bus_stb)", ".bus__we(bus_we)",
-        ".bus__dat_r(bus_dat_r)", ".bus__ack(bus_ack)", ".enc_a(enc_a)", ".enc_b(enc_b)",
-        ".enc_index(enc_index_in)", ".estop_n(estop_n)", ".drive_enable_n(drive_enable_n)", ".irq(irq)",
+        ".clk(clk)",
+        ".rst(rst)",
+        ".bus__adr(bus_adr)",
+        ".bus__dat_w(bus_dat_w)",
+        ".bus__sel(bus_sel)",
+        ".bus__cyc(bus_cyc)",
+        ".bus__stb(bus_stb)",
+        ".bus__we(bus_we)",
+        ".bus__dat_r(bus_dat_r)",
+        ".bus__ack(bus_ack)",
+        ".enc_a(enc_a)",
+        ".enc_b(enc_b)",
+        ".enc_index(enc_index_in)",
+        ".estop_n(estop_n)",
+        ".drive_enable_n(drive_enable_n)",
+        ".irq(irq)",
     ]
     if has_dac:
-        conns += [".dac_sclk(dac_sclk)", ".dac_sdin(dac_sdin)", ".dac_sync_n(dac_sync_n)",
-                  ".dac_ldac_n(dac_ldac_n)"]
+        conns += [
+            ".dac_sclk(dac_sclk)",
+            ".dac_sdin(dac_sdin)",
+            ".dac_sync_n(dac_sync_n)",
+            ".dac_ldac_n(dac_ldac_n)",
+        ]
     if has_pwm:
         conns += [".pwm_h(pwm_h)", ".pwm_l(pwm_l)", ".pwm_dir(pwm_dir)"]
     body.append(f"  {dut_name} dut (\n    " + ",\n    ".join(conns) + "\n  );")

@@ -24,8 +24,13 @@ from deltaservo.sim.cosim.tb import Testbench
 def _setup(dut):
     job = json.loads(Path(JOB_FILE).read_text())
     b = job["build"]
-    rm = build_register_map(b["n_axes"], b["clk_hz"], b["output"], sample_rate_hz=b["sample_rate_hz"],
-                            pwm_frequency_hz=b["pwm_frequency_hz"])
+    rm = build_register_map(
+        b["n_axes"],
+        b["clk_hz"],
+        b["output"],
+        sample_rate_hz=b["sample_rate_hz"],
+        pwm_frequency_hz=b["pwm_frequency_hz"],
+    )
     tb = Testbench(dut, rm.n_axes, rm.clk_hz, rm.has_dac, rm.has_pwm)
     return job, rm, tb, WishboneMaster(tb, rm)
 
@@ -72,8 +77,14 @@ class SpiMonitor:
         d = self.dut
         pins = (d.dac_sclk, d.dac_sdin, d.dac_sync_n, d.dac_ldac_n)
         prev = [int(p.value) & 1 for p in pins]
-        last = {"sclk_fall": None, "sclk_rise": None, "sdin": None, "sync_fall": None,
-                "sync_rise": None, "ldac_fall": None}
+        last = {
+            "sclk_fall": None,
+            "sclk_rise": None,
+            "sdin": None,
+            "sync_fall": None,
+            "sync_rise": None,
+            "ldac_fall": None,
+        }
         falls = 0
         while True:
             await First(*(Edge(p) for p in pins))
@@ -123,7 +134,7 @@ class SpiMonitor:
 @cocotb.test()
 async def no_firmware_from_reset(dut):
     """No bus access at all except status reads around the clock watchdog's timeout."""
-    job, rm, tb, bus = _setup(dut)
+    job, _rm, tb, bus = _setup(dut)
     watch = _EnableWatch(dut, tb)
     await Timer(1, "ns")
     during_reset = str(dut.drive_enable.value)
@@ -134,9 +145,17 @@ async def no_firmware_from_reset(dut):
     at = await bus.read("STATUS", cycle=t)
     after = await bus.read("STATUS", cycle=t + 3)
     await tb.wait_cycle(t + 10)
-    _done({"during_reset": during_reset, "at_cycle_0": at_zero, "initial": watch.initial,
-           "changes": watch.changes, "status": [before, at, after], "dac": tb.dac_commands(),
-           "stats": tb.dac_stats()})
+    _done(
+        {
+            "during_reset": during_reset,
+            "at_cycle_0": at_zero,
+            "initial": watch.initial,
+            "changes": watch.changes,
+            "status": [before, at, after],
+            "dac": tb.dac_commands(),
+            "stats": tb.dac_stats(),
+        }
+    )
 
 
 @cocotb.test()
@@ -159,9 +178,18 @@ async def dac_zero_after_reset(dut):
     await tb.wait_cycle(reset_at + 5)
     enable_after = int(dut.drive_enable.value)
     await tb.wait_cycle(reset_at + 5 + job["init_cycles"])
-    _done({"before": before, "reset_released": reset_at + 4, "enable_after_reset": enable_after,
-           "after": {"dac": tb.dac_commands(), "stats": tb.dac_stats(),
-                     "enable": int(dut.drive_enable.value)}})
+    _done(
+        {
+            "before": before,
+            "reset_released": reset_at + 4,
+            "enable_after_reset": enable_after,
+            "after": {
+                "dac": tb.dac_commands(),
+                "stats": tb.dac_stats(),
+                "enable": int(dut.drive_enable.value),
+            },
+        }
+    )
 
 
 @cocotb.test()
@@ -186,14 +214,21 @@ async def dac_timing_sweep(dut):
         if mon.ldacs == ldacs + 1:
             done.append(div)
     await tb.wait_cycle(tb.cycle() + 2)
-    _done({"min_ps": mon.min, "bits": mon.bits, "divs_done": done, "period_ps": 10 ** 12 // rm.clk_hz,
-           "bad_frames": tb.dac_stats()["bad_frames"]})
+    _done(
+        {
+            "min_ps": mon.min,
+            "bits": mon.bits,
+            "divs_done": done,
+            "period_ps": 10**12 // rm.clk_hz,
+            "bad_frames": tb.dac_stats()["bad_frames"],
+        }
+    )
 
 
 @cocotb.test()
 async def no_output_after_clear(dut):
     """arm + set A; e-stop; clear; a commit without arm; arm + set C: drive pin, DAC, PWM."""
-    job, rm, tb, bus = _setup(dut)
+    job, _rm, tb, bus = _setup(dut)
     await tb.start()
     await tb.wait_cycle(job["init_cycles"])
     await bus.write("WATCHDOG_STROBES", 0)
@@ -209,8 +244,11 @@ async def no_output_after_clear(dut):
     async def snap(name):
         acc0 = tb.pwm_accumulators()
         await tb.wait_cycle(tb.cycle() + job["window_cycles"])
-        snaps[name] = {"enable": int(dut.drive_enable.value), "dac": tb.dac_commands(),
-                       "pwm": [b - a for a, b in zip(acc0, tb.pwm_accumulators())]}
+        snaps[name] = {
+            "enable": int(dut.drive_enable.value),
+            "dac": tb.dac_commands(),
+            "pwm": [b - a for a, b in zip(acc0, tb.pwm_accumulators())],
+        }
 
     await commit(job["a"], arm=True)
     await tb.wait_cycle(tb.cycle() + job["settle_cycles"])
