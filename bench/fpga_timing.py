@@ -1,7 +1,7 @@
 """Where the FPGA's clock period goes: the slowest register endpoints of one place-and-route run.
 
-Usage: ``.venv/bin/python bench/fpga_timing.py [--device ice40-up5k] [--seed 1] [--limit-ns 18]
-[--freq-mhz 50] [--keep DIR]`` (needs the ``[synth]`` extra).
+Usage: ``.venv/bin/python bench/fpga_timing.py [--device ice40-up5k] [--bus wishbone|spi] [--seed 1]
+[--limit-ns 18] [--freq-mhz 50] [--keep DIR]`` (needs the ``[synth]`` extra).
 
 Runs the same synthesis and place and route as ``deltaservo hdl report`` (same seed, same
 placement) with nextpnr's detailed timing report, then prints
@@ -31,6 +31,7 @@ from collections import defaultdict
 from pathlib import Path
 
 from deltaservo.hdl.generate import DEVICES, synth_report
+from deltaservo.hdl.top import BUS_KINDS, DEFAULT_BUS
 
 _SUFFIX = re.compile(r"_SB_.*|\$.*|_DFFLC$|_LC$")
 
@@ -85,6 +86,7 @@ def critical_path_lines(report: dict) -> list[str]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--device", choices=sorted(DEVICES), default="ice40-up5k")
+    ap.add_argument("--bus", choices=BUS_KINDS, default=DEFAULT_BUS, help="host interface of the build")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--freq-mhz", type=float, default=50.0)
     ap.add_argument("--limit-ns", type=float, default=18.0, help="list registers whose inputs arrive later")
@@ -94,7 +96,12 @@ def main() -> int:
         work = Path(args.keep or tmp)
         try:
             result = synth_report(
-                args.device, target_mhz=args.freq_mhz, seed=args.seed, work_dir=work, detailed_timing=True
+                args.device,
+                target_mhz=args.freq_mhz,
+                seed=args.seed,
+                work_dir=work,
+                detailed_timing=True,
+                bus=args.bus,
             )
         except OSError as exc:  # tools missing or failed: one line, as the CLI does
             print(f"fpga_timing: {exc}", file=sys.stderr)

@@ -260,6 +260,9 @@ class Ad5754Master(wiring.Component):
     start : In(1)
         Pulse: shift every channel's code, then pulse LDAC. Served when ``busy`` is 0, ignored
         otherwise (the caller keeps it owed until ``busy`` is 0).
+    zero : In(1)
+        1 in the cycle a ``start`` is served: that update sends code 0 (0 V) on every channel
+        instead of ``codes`` (the drives-off path, folded into the code register's load).
     reinit : In(1)
         Pulse: run the init sequence again (range, power-up, power-up wait, 0 V on every
         channel). Served when ``busy`` is 0 (before a ``start`` of the same cycle), else ignored.
@@ -343,6 +346,7 @@ class Ad5754Master(wiring.Component):
                 "codes": In(data.ArrayLayout(signed(DAC_CODE_BITS), n_channels)),
                 "start": In(1),
                 "reinit": In(1),
+                "zero": In(1),
                 "sclk_div": In(8),
                 "sclk": Out(1, init=1),
                 "sdin": Out(1),
@@ -360,14 +364,14 @@ class Ad5754Master(wiring.Component):
         # the last half period index: 49 + G, the G more with SYNC high (t6, t9, t10)
         last_half = HALF_PERIODS_PER_FRAME - 1 + tm.gap_extra_halves
 
-        # One-hot state. Reset enters IDLE with an init sequence pending: the first clock begins it.
-        s_idle = Signal(init=1)
+        # One-hot state. Reset leaves every state bit low with ``auto`` set: the first clock
+        # begins the init sequence.
+        s_idle = Signal()
         s_frame = Signal()
         s_ldac = Signal()
         s_pu = Signal()  # the power-up wait after the init frames
 
         hold = Signal(data.ArrayLayout(signed(DAC_CODE_BITS), n))
-        pending = Signal(init=1)  # the reset-time init
         frame = Signal(range(max(n, 2)))
         init_seq = Signal()
         last_frame = Signal()  # frame == Mux(init_seq, 1, n - 1)
@@ -390,14 +394,16 @@ class Ad5754Master(wiring.Component):
         f_sclk = Signal(init=1)  # h_next | h_sclk
         f_sync = Signal()  # h_next | h_last_rise
 
-        # power-up wait: an LFSR from state 1 in the first wait cycle, pu_end in the W-th
+        # power-up wait: an LFSR from state 1 in the first wait cycle, auto in the W-th
         w = tm.power_up_cycles
         n_pu = _lfsr_bits(w)
         pu_lfsr = Signal(n_pu, init=1)
         pu_last = 1
         for _ in range(max(w - 2, 0)):
             pu_last = _lfsr_step(pu_last, n_pu)
-        pu_end = Signal()
+        # a sequence begins without a request: the reset's init (initial 1) and the 0 V update
+        # at the end of the power-up wait (a one-clock pulse in its last cycle)
+        auto = Signal(init=1)
 
         # the frame's word shifted out MSB first; DB23 (R/W̄) is 0 in every frame, so SDIN needs
         # only bits 22..0, loaded the clock after the frame begins
@@ -405,12 +411,13 @@ class Ad5754Master(wiring.Component):
         fresh = Signal()
 
         sclk, sync_n = self.sclk, self.sync_n
-        m.d.comb += self.busy.eq(~s_idle | pending)
+        m.d.comb += self.busy.eq(~s_idle)
 
-        init_req = s_idle & (pending | self.reinit)
-        upd_req = s_idle & self.start & ~(pending | self.reinit)
-        pu_go = s_pu & pu_end  # the init's 0 V update begins
-        go = init_req | upd_req | pu_go  # a sequence begins: sample sclk_div
+        # go, the one enable every frame pin and counter waits on, is one LUT of flip-flops
+        # (UP5K Fmax: start and reinit are the top's registers, auto and s_idle this core's)
+        go = auto | (s_idle & (self.start | self.reinit))  # a sequence begins: sample sclk_div
+        init_req = (auto & ~s_pu) | (s_idle & self.reinit)
+        pu_go = auto & s_pu  # the init's 0 V update begins
         step = s_frame & tick
         seq_end = step & h_seq_end
         begin = go | (step & h_next)
@@ -427,18 +434,19 @@ class Ad5754Master(wiring.Component):
         fb = pu_lfsr[_LFSR_TAPS[n_pu][0] - 1]
         for tap in _LFSR_TAPS[n_pu][1:]:
             fb = fb ^ pu_lfsr[tap - 1]
+        # auto after the wait: set for the W-th wait cycle only (the LFSR has moved on when it
+        # is re-evaluated in that cycle; it never repeats within 2^n - 1 > W steps)
         with m.If(seq_end & init_seq):
-            m.d.sync += [pu_lfsr.eq(1), pu_end.eq(w == 1)]
+            m.d.sync += [pu_lfsr.eq(1), auto.eq(w == 1)]
         with m.Elif(s_pu):
-            m.d.sync += [pu_lfsr.eq(Cat(fb, pu_lfsr[:-1])), pu_end.eq((pu_lfsr == pu_last) & (w >= 2))]
+            m.d.sync += [pu_lfsr.eq(Cat(fb, pu_lfsr[:-1])), auto.eq((pu_lfsr == pu_last) & (w >= 2))]
+        with m.Else():
+            m.d.sync += auto.eq(0)
 
-        # codes: 0 for the init's update, a served start's otherwise
-        with m.If(init_req):
-            m.d.sync += hold.eq(0)
-        with m.Elif(upd_req):
-            m.d.sync += hold.eq(self.codes)
-        with m.If(go):
-            m.d.sync += pending.eq(0)
+        # codes: followed while idle (what the go edge holds is what a served start samples),
+        # 0 for a re-init, and 0 from reset through the init's update
+        with m.If(s_idle):
+            m.d.sync += hold.eq(Mux(self.reinit | self.zero, 0, self.codes.as_value()))
 
         # --- frame index and kind ---
         with m.If(go):

@@ -86,9 +86,18 @@ DEVICES = {
 
 #: further nextpnr seeds :func:`synth_report` tries when a placement cannot be legalised
 PLACEMENT_RETRIES = 2
-#: wall time after which one nextpnr attempt counts as "no legal placement" (a normal run of the
-#: default build takes about a minute; a stuck legaliser runs for tens of minutes)
+#: processor time after which one nextpnr attempt counts as "no legal placement" (a normal run of
+#: the default build takes about a minute; a stuck legaliser runs for tens of minutes). Processor
+#: time, not wall time: on a shared, loaded machine a good run took over 240 s of wall time
 PLACEMENT_TIMEOUT_S = 240
+#: wall-time backstop for one attempt (a run starved of the processor)
+PLACEMENT_WALL_TIMEOUT_S = 3600
+
+
+def _limit_cpu() -> None:  # in the nextpnr child, before exec: SIGXCPU after PLACEMENT_TIMEOUT_S
+    import resource
+
+    resource.setrlimit(resource.RLIMIT_CPU, (PLACEMENT_TIMEOUT_S, PLACEMENT_TIMEOUT_S + 10))
 
 
 class SynthesisToolMissing(OSError):
@@ -446,18 +455,26 @@ def _place_and_route(work, pnr, pnr_exe, pnr_args, target_mhz, seed, detailed_ti
             cmd.append("--detailed-timing-report")
         try:
             result = subprocess.run(
-                cmd, cwd=work, capture_output=True, text=True, timeout=PLACEMENT_TIMEOUT_S, check=False
+                cmd,
+                cwd=work,
+                capture_output=True,
+                text=True,
+                timeout=PLACEMENT_WALL_TIMEOUT_S,
+                check=False,
+                preexec_fn=_limit_cpu if os.name == "posix" else None,
             )
         except subprocess.TimeoutExpired as exc:
             log = exc.stderr.decode(errors="replace") if isinstance(exc.stderr, bytes) else (exc.stderr or "")
             (work / "nextpnr.log").write_text(log)
-            last = f"no legal placement found within {PLACEMENT_TIMEOUT_S} s"
+            last = f"no legal placement found within {PLACEMENT_WALL_TIMEOUT_S} s of wall time"
         else:
             (work / "nextpnr.log").write_text(result.stderr)
             if result.returncode == 0:
                 return json.loads((work / "report.json").read_text()), run_seed, unplaced
             errors = [ln for ln in result.stderr.splitlines() if ln.startswith("ERROR")]
             last = (errors or result.stderr.strip().splitlines() or ["(no output)"])[-1]
+            if result.returncode == -24:  # SIGXCPU: the processor-time limit
+                last = f"no legal placement found within {PLACEMENT_TIMEOUT_S} s of processor time"
         if "legal placement" not in last or run_seed == seed + PLACEMENT_RETRIES:
             raise SynthesisFailed(f"{pnr} failed (seed {run_seed}): {last}")
         unplaced.append(run_seed)

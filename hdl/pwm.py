@@ -8,10 +8,19 @@ from deltaservo.common.numbers import is_int
 from deltaservo.hdl.formats import COMMAND_BITS, COMMAND_FRAC_BITS
 from deltaservo.hdl.kept import kept, kept_eq
 
-__all__ = ["CenterAlignedPwm", "PwmConfigError", "MUL_CYCLES_PER_CHANNEL", "min_top_cycles"]
+__all__ = [
+    "CenterAlignedPwm",
+    "PwmConfigError",
+    "MUL_CYCLES_PER_CHANNEL",
+    "FULL_DUTY_CODE",
+    "min_top_cycles",
+    "capped_compare",
+]
 
 #: clocks the shared serial multiplier spends on one channel (1 load + 16 shift-add steps)
 MUL_CYCLES_PER_CHANNEL = 1 + COMMAND_BITS
+#: |duty| of 100 % (UQ1.15 2**15): ``max_duty_code`` with no cap
+FULL_DUTY_CODE = 1 << COMMAND_FRAC_BITS
 
 _MAX_CHANNELS = 16
 
@@ -23,6 +32,11 @@ class PwmConfigError(ValueError):
 def min_top_cycles(n_channels: int) -> int:
     """Smallest ``top_cycles`` for which every period takes the duties sampled in the one before."""
     return MUL_CYCLES_PER_CHANNEL * n_channels + 1
+
+
+def capped_compare(duty: int, top_cycles: int, max_duty_code: int = FULL_DUTY_CODE) -> int:
+    """The compare of one SQ1.15 ``duty``: ``floor(min(|duty|, max_duty_code)·top / 2**15)``."""
+    return min(abs(duty), max_duty_code) * top_cycles >> COMMAND_FRAC_BITS
 
 
 class CenterAlignedPwm(wiring.Component):
@@ -43,6 +57,15 @@ class CenterAlignedPwm(wiring.Component):
         Bit i set: the pair ``pwm_h[i]``, ``pwm_l[i]`` is active low (gate drivers that switch on
         a low input): both pins read 1 when off, also through reset and in the safe state, and
         every level below is inverted on them. ``dir`` keeps its polarity.
+    min_deadtime_cycles : int, 0..255, default 0
+        Build-time floor of the dead time: mode 1 uses ``max(deadtime_cycles, min)``, so no
+        register write can make the pair switch with less (shoot-through).
+    max_duty_code : int, 1..2**15, default 2**15 (no cap)
+        Largest ``|duty|`` (UQ1.15) the compare is computed from: larger commands give
+        ``c = floor(max_duty_code·top / 2**15)``, so below 2**15 the high side is off (and in
+        mode 1 the low side on, after the dead time) for at least ``2·(top - c)`` clocks around
+        every period boundary: the bootstrap capacitor's refresh. 2**15 keeps 100 % (high side
+        on for whole periods).
 
     Inputs
     ------
@@ -58,7 +81,8 @@ class CenterAlignedPwm(wiring.Component):
         the ideal PWM; never both high), ``dir`` = sign (selects the bridge leg). Live, not
         period-synchronised.
     deadtime_cycles : In(8)
-        Dead time in clocks, 0..255 (mode 1 only). Live.
+        Dead time in clocks, 0..255 (mode 1 only; below ``min_deadtime_cycles`` that minimum).
+        Live.
     safe : In(1)
         1 = every output low, all on the same clock edge, one clock after ``safe`` rises. After
         ``safe`` falls the outputs stay low until the next period starts.
@@ -93,7 +117,7 @@ class CenterAlignedPwm(wiring.Component):
     loads have 4 LUT levels.
     """
 
-    def __init__(self, n_channels=3, *, active_low=0):
+    def __init__(self, n_channels=3, *, active_low=0, min_deadtime_cycles=0, max_duty_code=FULL_DUTY_CODE):
         if not is_int(n_channels) or not 1 <= n_channels <= _MAX_CHANNELS:
             self._MustUse__silence = True  # a rejected instance is not an unused design
             raise PwmConfigError(f"n_channels must be an integer in 1..{_MAX_CHANNELS}, not {n_channels!r}")
@@ -106,8 +130,20 @@ class CenterAlignedPwm(wiring.Component):
             raise PwmConfigError(
                 f"active_low must be a bit mask in 0..{(1 << n_channels) - 1}, not {active_low!r}"
             )
+        if not is_int(min_deadtime_cycles) or not 0 <= min_deadtime_cycles <= 255:
+            self._MustUse__silence = True
+            raise PwmConfigError(
+                f"min_deadtime_cycles must be an integer in 0..255, not {min_deadtime_cycles!r}"
+            )
+        if not is_int(max_duty_code) or not 1 <= max_duty_code <= FULL_DUTY_CODE:
+            self._MustUse__silence = True
+            raise PwmConfigError(
+                f"max_duty_code must be an integer in 1..{FULL_DUTY_CODE}, not {max_duty_code!r}"
+            )
         self.n_channels = n_channels
         self.active_low = active_low
+        self.min_deadtime_cycles = min_deadtime_cycles
+        self.max_duty_code = max_duty_code
         #: smallest top_cycles with a fresh compare set every period
         self.min_top_cycles = min_top_cycles(n_channels)
         super().__init__(
@@ -240,7 +276,11 @@ class CenterAlignedPwm(wiring.Component):
             with m.If(at_load):
                 d = snap_duty.as_value().word_select(ch, w)
                 neg = d[w - 1]
-                a_first = d ^ Mux(neg, (1 << w) - 1, 0)
+                a_first = d ^ Mux(neg, (1 << w) - 1, 0)  # |d| - neg
+                cap = self.max_duty_code
+                if cap < FULL_DUTY_CODE:  # |d| > cap: feed cap (cap - 1 with the negative preset)
+                    over = Mux(neg, a_first >= cap, a_first > cap)
+                    a_first = Mux(over, Mux(neg, cap - 1, cap), a_first)
                 m.d.sync += [
                     a.eq(a_first),
                     acc.eq(Mux(neg, snap_top, 0)),
@@ -284,6 +324,11 @@ class CenterAlignedPwm(wiring.Component):
         m.d.sync += self.period_start.eq(boundary_d)
 
         reload_cmp = kept(m, "reload_cmp", boundary & ready)
+        # the dead time in force: the register, floored at the build's minimum
+        deadtime = self.deadtime_cycles
+        if self.min_deadtime_cycles:
+            low = self.deadtime_cycles < self.min_deadtime_cycles
+            deadtime = Mux(low, self.min_deadtime_cycles, self.deadtime_cycles)
         stepping = kept(m, "stepping", ~boundary & ~turn)  # r moves by one (the turn holds 1)
 
         # shared by every channel: probe == c on the last clock before h flips (r falling:
@@ -298,7 +343,8 @@ class CenterAlignedPwm(wiring.Component):
             # c = floor(|d|·top / 2**15) <= top, so top <= c only for d = -32768: a flag of the
             # snapshot (settled long before the multiplier is done) instead of a 16-bit compare
             full = Signal(name=f"full{i}")
-            m.d.sync += full.eq(snap_duty[i] == -(1 << (w - 1)))
+            if self.max_duty_code == FULL_DUTY_CODE:
+                m.d.sync += full.eq(snap_duty[i] == -(1 << (w - 1)))
             meets_i = kept_eq(m, f"meets{i}", probe, cmp[i])
             with m.If(reload_cmp):  # r = top and cmp are both reloaded; else both hold
                 m.d.sync += h.eq(full)
@@ -306,10 +352,10 @@ class CenterAlignedPwm(wiring.Component):
                 # r rising: r + 1 <= c <=> r <= c and r != c; falling: r - 1 <= c <=> r <= c or
                 # r - 1 == c. So h flips to ~down where the probe meets c (a clock enable, no mux)
                 m.d.sync += h.eq(~down)
-            m.d.comb += dt_next.eq(Mux(h != hq, self.deadtime_cycles, Mux(dt == 0, 0, dt - 1)))
+            m.d.comb += dt_next.eq(Mux(h != hq, deadtime, Mux(dt == 0, 0, dt - 1)))
             m.d.sync += [hq.eq(h), dt.eq(dt_next)]
             # dt_next == 0 without the decrementer's carry chain
-            quiet = Mux(h != hq, self.deadtime_cycles == 0, dt[1:] == 0)
+            quiet = Mux(h != hq, deadtime == 0, dt[1:] == 0)
             inv = self.active_low >> i & 1  # the pair's off level
             with m.If(self.mode):
                 m.d.sync += [

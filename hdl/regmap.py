@@ -91,6 +91,17 @@ DEFAULT_FILTER_CYCLES = 3
 DEFAULT_WATCHDOG_TIMEOUT_S = 0.02
 #: width of WATCHDOG_TIMEOUT_CYCLES: at most 2^24 - 1 clocks (335 ms at 50 MHz)
 WATCHDOG_TIMEOUT_BITS = 24
+#: default floor of the complementary pair's dead time (CONFIG.pwm_min_deadtime_cycles, a build
+#: parameter), in ns: a gate driver's propagation-delay mismatch plus a MOSFET's turn-off time is
+#: of this order; set it from the board's gate driver and switches
+DEFAULT_PWM_MIN_DEADTIME_NS = 100
+#: width of each ENC_ERRORS counter (saturating). The firmware reads them every few strobes and
+#: clears them with TRIGGER.clear_enc_errors; one error already means a wiring or noise fault and
+#: the sticky ENC_STATUS flags stay, so counts beyond 255 change no action (8 bits instead of 16
+#: saved 75 LUT4 and 96 flip-flops of the 3-axis UP5K build, docs/hdl.md round 8)
+ENC_ERROR_COUNT_BITS = 8
+#: |duty| of 100 % in UQ1.15 (CONFIG.pwm_max_duty_code with no cap)
+PWM_FULL_DUTY_CODE = 1 << 15
 
 _COUNTER_BITS = {"SAMPLE_PERIOD_CYCLES": 32, "PWM_TOP_CYCLES": 16, "DAC_SCLK_DIV": 8}
 
@@ -220,6 +231,12 @@ class RegisterMap:
     def address(self, name: str, axis: int | None = None) -> int:
         return self.get(name, axis).address
 
+    def config_field(self, name: str) -> int:
+        """The value of the constant CONFIG register's field ``name`` (a build parameter)."""
+        reg = self.definition("CONFIG")
+        f = reg.field(name)
+        return (reg.reset & f.mask) >> f.lsb
+
     def definition(self, name: str) -> Register:
         """The register definition (shared by all axes) named ``name``."""
         for p in self.registers:
@@ -251,7 +268,16 @@ def _check_int(name, value, lo, hi=None):
     require_int(name, value, lo, hi, error=RegisterMapError)
 
 
-def _defaults(n_axes, clk_hz, output, sample_rate_hz, pwm_frequency_hz, watchdog_timeout_cycles=None):
+def _defaults(
+    n_axes,
+    clk_hz,
+    output,
+    sample_rate_hz,
+    pwm_frequency_hz,
+    watchdog_timeout_cycles=None,
+    pwm_min_deadtime_cycles=None,
+    pwm_max_duty_code=PWM_FULL_DUTY_CODE,
+):
     """Parameter-dependent reset values, each checked against its counter width."""
     if not isinstance(sample_rate_hz, (int, float)) or not sample_rate_hz > 0:
         raise RegisterMapError(f"sample_rate_hz must be > 0, not {sample_rate_hz!r}")
@@ -277,6 +303,21 @@ def _defaults(n_axes, clk_hz, output, sample_rate_hz, pwm_frequency_hz, watchdog
                 f"which does not fit the 16-bit PWM counter"
             )
         out["PWM_TOP_CYCLES"] = top
+        if pwm_min_deadtime_cycles is None:
+            pwm_min_deadtime_cycles = min(math.ceil(DEFAULT_PWM_MIN_DEADTIME_NS * 1e-9 * clk_hz), 255)
+        _check_int("pwm_min_deadtime_cycles", pwm_min_deadtime_cycles, 0, 255)
+        _check_int("pwm_max_duty_code", pwm_max_duty_code, 1, PWM_FULL_DUTY_CODE)
+        if pwm_max_duty_code < PWM_FULL_DUTY_CODE:
+            # the low side's time per period at the reset top: 2 (top - c) clocks with the high
+            # side off, less the dead time before the low side turns on
+            refresh = 2 * (top - (pwm_max_duty_code * top >> 15)) - pwm_min_deadtime_cycles
+            if refresh <= 0:
+                raise RegisterMapError(
+                    f"pwm_max_duty_code={pwm_max_duty_code} leaves no bootstrap refresh at "
+                    f"PWM_TOP_CYCLES={top} with pwm_min_deadtime_cycles={pwm_min_deadtime_cycles}"
+                )
+        out["PWM_MIN_DEADTIME_CYCLES"] = pwm_min_deadtime_cycles
+        out["PWM_MAX_DUTY_CODE"] = pwm_max_duty_code
     if output in ("dac", "both"):
         div = max(0, math.ceil(clk_hz / (2 * DAC_SCLK_MAX_HZ)) - 1)
         if div >= (1 << _COUNTER_BITS["DAC_SCLK_DIV"]):
@@ -293,6 +334,7 @@ def _defaults(n_axes, clk_hz, output, sample_rate_hz, pwm_frequency_hz, watchdog
 
 def _global_registers(n_axes, clk_hz, output, d, dac_internal_reference=True):
     has_dac, has_pwm = output in ("dac", "both"), output in ("pwm", "both")
+    dead, cap = d.get("PWM_MIN_DEADTIME_CYCLES", 0), d.get("PWM_MAX_DUTY_CODE", 0)
     R, A = Register, Access
     regs = [
         R("ID", A.RO, 32, f'Constant magic 0x{MAGIC:08X} (ASCII "DSRV").', reset=MAGIC, constant=True),
@@ -308,15 +350,32 @@ def _global_registers(n_axes, clk_hz, output, d, dac_internal_reference=True):
         R(
             "CONFIG",
             A.RO,
-            7,
+            32,
             "Build parameters.",
             (
                 _f("n_axes", 0, 4, "number of axes (1..8)"),
                 _f("has_dac", 4, 1, "AD5754R outputs built"),
                 _f("has_pwm", 5, 1, "PWM outputs built"),
                 _f("dac_external_reference", 6, 1, "1 = the AD5754R internal reference stays powered down"),
+                _f(
+                    "pwm_min_deadtime_cycles",
+                    8,
+                    8,
+                    "floor of PWM_CONFIG.deadtime_cycles in complementary mode (clocks; 0 without PWM)",
+                ),
+                _f(
+                    "pwm_max_duty_code",
+                    16,
+                    16,
+                    "largest |duty| the PWM applies, UQ1.15 (32768 = 100 %, no cap; 0 without PWM)",
+                ),
             ),
-            reset=n_axes | (has_dac << 4) | (has_pwm << 5) | ((has_dac and not dac_internal_reference) << 6),
+            reset=n_axes
+            | (has_dac << 4)
+            | (has_pwm << 5)
+            | ((has_dac and not dac_internal_reference) << 6)
+            | (dead << 8)
+            | (cap << 16),
             constant=True,
         ),
         R("CLK_HZ", A.RO, 32, "Clock frequency of the sync domain (Hz).", reset=clk_hz, constant=True),
@@ -461,8 +520,15 @@ def _global_registers(n_axes, clk_hz, output, d, dac_internal_reference=True):
                 "PWM output mode.",
                 (
                     _f("mode", 0, 1, "0 = sign-magnitude PWM + DIR, 1 = complementary pair"),
-                    _f("deadtime_cycles", 8, 8, "dead time of the complementary pair (clocks)"),
+                    _f(
+                        "deadtime_cycles",
+                        8,
+                        8,
+                        "dead time of the complementary pair (clocks; below CONFIG.pwm_min_deadtime_cycles "
+                        "that minimum is used)",
+                    ),
                 ),
+                reset=d["PWM_MIN_DEADTIME_CYCLES"] << 8,
             )
         )
     regs.append(
@@ -514,8 +580,8 @@ def _axis_registers():
             32,
             "Encoder error counters (saturating), latched.",
             (
-                _f("illegal_count", 0, 16, "illegal transitions (A and B changed together)"),
-                _f("glitch_count", 16, 16, "input changes rejected by the glitch filter"),
+                _f("illegal_count", 0, ENC_ERROR_COUNT_BITS, "illegal transitions (A, B changed together)"),
+                _f("glitch_count", 16, ENC_ERROR_COUNT_BITS, "input changes rejected by the glitch filter"),
             ),
             per_axis=True,
             snapshot=True,
@@ -576,6 +642,8 @@ def build_register_map(
     pwm_frequency_hz: float = DEFAULT_PWM_FREQUENCY_HZ,
     dac_internal_reference: bool = True,
     watchdog_timeout_cycles: int | None = None,
+    pwm_min_deadtime_cycles: int | None = None,
+    pwm_max_duty_code: int = PWM_FULL_DUTY_CODE,
 ) -> RegisterMap:
     """Assign addresses and reset values for one build.
 
@@ -583,7 +651,11 @@ def build_register_map(
     ``sample_rate_hz`` and ``pwm_frequency_hz`` set the reset values of SAMPLE_PERIOD_CYCLES and
     PWM_TOP_CYCLES; ``dac_internal_reference`` False (an external reference on REFIN) shows in
     CONFIG; ``watchdog_timeout_cycles`` (1 .. 2^24 - 1, default 20 ms of clocks) fixes the clock
-    watchdog. Raises :class:`RegisterMapError` (a ValueError) naming the first bad value.
+    watchdog; with PWM, ``pwm_min_deadtime_cycles`` (0..255, default
+    :data:`DEFAULT_PWM_MIN_DEADTIME_NS` of clocks) floors the complementary dead time and
+    ``pwm_max_duty_code`` (UQ1.15, 1..32768 = no cap) caps |duty| so that a bootstrapped high side
+    is refreshed every period (checked: time left for the low side at the reset PWM_TOP_CYCLES);
+    both show in CONFIG. Raises :class:`RegisterMapError` (a ValueError) naming the first bad value.
     """
     _check_int("n_axes", n_axes, 1, MAX_AXES)
     _check_int("clk_hz", clk_hz, 1_000_000)
@@ -591,7 +663,16 @@ def build_register_map(
         raise RegisterMapError(f"clk_hz must be < 2^32 to fit CLK_HZ, not {clk_hz}")
     if output not in OUTPUT_KINDS:
         raise RegisterMapError(f"output must be one of {', '.join(OUTPUT_KINDS)}, not {output!r}")
-    d = _defaults(n_axes, clk_hz, output, sample_rate_hz, pwm_frequency_hz, watchdog_timeout_cycles)
+    d = _defaults(
+        n_axes,
+        clk_hz,
+        output,
+        sample_rate_hz,
+        pwm_frequency_hz,
+        watchdog_timeout_cycles,
+        pwm_min_deadtime_cycles,
+        pwm_max_duty_code,
+    )
     if not isinstance(dac_internal_reference, bool):
         raise RegisterMapError(
             f"dac_internal_reference must be True or False, not {dac_internal_reference!r}"

@@ -37,7 +37,7 @@ DAC j is axis 4j + k; only the channels of existing axes are shifted and powered
 
 from __future__ import annotations
 
-from amaranth import Module, Mux, Signal
+from amaranth import Module, Signal
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
@@ -51,6 +51,8 @@ from deltaservo.hdl.regmap import (
     DEFAULT_CLK_HZ,
     DEFAULT_PWM_FREQUENCY_HZ,
     DEFAULT_SAMPLE_RATE_HZ,
+    ENC_ERROR_COUNT_BITS,
+    PWM_FULL_DUTY_CODE,
     build_register_map,
 )
 from deltaservo.hdl.safety import SafetyMonitor
@@ -76,8 +78,10 @@ class ServoCore(wiring.Component):
     ``estop_filter_cycles`` N >= 2: the e-stop pin must read low for N consecutive clocks (off by
     default, see :class:`~deltaservo.hdl.safety.SafetyMonitor`); ``pwm_active_low`` bit i: the PWM
     pair of axis i is active low (off = 1, see :class:`~deltaservo.hdl.pwm.CenterAlignedPwm`);
-    ``watchdog_timeout_cycles`` fixes the clock watchdog (default 20 ms of clocks). Bad parameters
-    raise ValueError naming the value.
+    ``watchdog_timeout_cycles`` fixes the clock watchdog (default 20 ms of clocks);
+    ``pwm_min_deadtime_cycles`` and ``pwm_max_duty_code`` are the PWM's dead-time floor and duty
+    cap (:func:`~deltaservo.hdl.regmap.build_register_map`, shown in CONFIG). Bad parameters raise
+    ValueError naming the value.
 
     Latencies: strobe -> snapshot readable and irq high: 1 clock. Bus: one wait state, ack and
     data 2 clocks after the request, a write in its register 2 clocks after it
@@ -100,6 +104,8 @@ class ServoCore(wiring.Component):
         estop_filter_cycles: int = 0,
         pwm_active_low: int = 0,
         watchdog_timeout_cycles: int | None = None,
+        pwm_min_deadtime_cycles: int | None = None,
+        pwm_max_duty_code: int = PWM_FULL_DUTY_CODE,
     ):
         try:
             if bus not in BUS_KINDS:
@@ -112,6 +118,8 @@ class ServoCore(wiring.Component):
                 pwm_frequency_hz=pwm_frequency_hz,
                 dac_internal_reference=dac_internal_reference,
                 watchdog_timeout_cycles=watchdog_timeout_cycles,
+                pwm_min_deadtime_cycles=pwm_min_deadtime_cycles,
+                pwm_max_duty_code=pwm_max_duty_code,
             )
             if self.regmap.has_dac:
                 check_timing(dac_timing(clk_hz))
@@ -199,7 +207,7 @@ class ServoCore(wiring.Component):
         )
         decs = []
         for i in range(n):
-            dec = QuadratureDecoder()
+            dec = QuadratureDecoder(error_count_width=ENC_ERROR_COUNT_BITS)
             m.submodules[f"quadrature{i}"] = dec
             decs.append(dec)
 
@@ -321,7 +329,12 @@ class ServoCore(wiring.Component):
         if rm.has_dac:
             self._elaborate_dac(m, bank, cmd, saf, dac_busy)
         if rm.has_pwm:
-            m.submodules.pwm = pwm = CenterAlignedPwm(n_channels=n, active_low=self.pwm_active_low)
+            m.submodules.pwm = pwm = CenterAlignedPwm(
+                n_channels=n,
+                active_low=self.pwm_active_low,
+                min_deadtime_cycles=rm.config_field("pwm_min_deadtime_cycles"),
+                max_duty_code=rm.config_field("pwm_max_duty_code"),
+            )
             m.d.comb += [
                 pwm.top_cycles.eq(bank.pwm_top_cycles),
                 pwm.duty.eq(cmd.active),
@@ -366,8 +379,9 @@ class ServoCore(wiring.Component):
                 m.d.sync += reinit_owed.eq(1)
             for k in range(n_ch):  # channel k of DAC j is axis 4j + k
                 axis = j * DAC_CHANNELS + k
-                m.d.comb += dac.codes[k].eq(Mux(saf.drive_enable_n, 0, cmd.active[axis]))
+                m.d.comb += dac.codes[k].eq(cmd.active[axis])
             m.d.comb += [
+                dac.zero.eq(saf.drive_enable_n),  # drives off: every update sends 0 V
                 dac.start.eq(start),
                 dac.reinit.eq(reinit),
                 dac.sclk_div.eq(bank.dac_sclk_div),

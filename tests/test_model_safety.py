@@ -186,3 +186,25 @@ def test_active_low_pwm_pairs_in_the_core_and_the_model_agree_pin_for_pin():
     assert pins[0] == (0, 0b110, 0b110, 0)  # off levels from reset
     assert any((h & 0b110) != 0b110 for _, h, _, _ in pins)  # the active-low pairs switched
     assert pins[-1][1:3] == (0b110, 0b110)  # and are off after the e-stop
+
+
+def test_the_dead_time_floor_and_the_duty_cap_agree_pin_for_pin_between_the_core_and_the_model():
+    params = {"n_axes": 3, "output": "pwm", "pwm_min_deadtime_cycles": 7, "pwm_max_duty_code": 29491}  # 90 %
+    core, model = ServoCore(**params), ServoCoreModel(**params)
+    rm = core.regmap
+    assert (rm.config_field("pwm_min_deadtime_cycles"), rm.config_field("pwm_max_duty_code")) == (7, 29491)
+    st = Stimulus(rm)
+    c = st.write(1, "WATCHDOG_STROBES", 0)
+    c = st.write(c + 3, "PWM_TOP_CYCLES", 280)
+    c = st.write(c + 3, "PWM_CONFIG", 1 | 2 << 8)  # complementary, 2 clocks written: 7 used
+    c = st.pulse(c + 3, "arm")
+    c = _commit(st, c + 3, [-32768, 32767, 9000])  # two above the cap
+    compare(core, model, st, c + 5000)
+    pins = model.pwm_pins(c + 5000)
+    cap = 29491 * 280 >> 15  # 251.99 -> 251: the high side off 2 (280 - 251) clocks a period
+    assert cap == 251
+    level = []  # pwm_h of axis 0, clock by clock
+    for (t0, h0, _, _), (t1, _, _, _) in zip(pins, pins[1:]):
+        level += [h0 & 1] * (t1 - t0)
+    runs = [len(r) for r in "".join(map(str, level)).split("0") if r]
+    assert runs and max(runs) == 2 * cap - 7  # capped, less the dead time at the rise

@@ -16,9 +16,9 @@ from deltaservo.hdl.pwm import CenterAlignedPwm, PwmConfigError, min_top_cycles
 PINS = ("pwm_h", "pwm_l", "dir", "period_start")
 
 
-def run_pwm(n_cycles, stimulus, n_channels=3):
+def run_pwm(n_cycles, stimulus, n_channels=3, **params):
     """``stimulus(cycle) -> {input: value}`` (``duty`` as a list); return per-cycle pins."""
-    dut = CenterAlignedPwm(n_channels)
+    dut = CenterAlignedPwm(n_channels, **params)
     return run_trace(
         dut,
         n_cycles,
@@ -271,3 +271,63 @@ def test_an_active_low_pair_is_the_inverse_of_the_active_high_pair_and_off_high_
 def test_active_low_mask_wider_than_the_channels_is_a_one_line_error():
     with pytest.raises(PwmConfigError, match=r"^active_low must be a bit mask in 0..7, not 8$"):
         CenterAlignedPwm(3, active_low=8)
+
+
+def _both_low_clocks(period, i):
+    return sum(1 for h, lo, _ in period if not bit(h, i) and not bit(lo, i))
+
+
+@pytest.mark.parametrize("register", [0, 2, 5])
+def test_a_dead_time_register_below_the_build_minimum_runs_at_the_minimum(register):
+    top, duties, floor = 90, [20000, -9000, 4000], 5
+    trace = run_pwm(
+        2 * top * 5,
+        constant(top_cycles=top, duty=duties, mode=1, deadtime_cycles=register),
+        min_deadtime_cycles=floor,
+    )
+    assert not any(h & lo for h, lo, _, _ in trace)
+    for p in settled(trace, top, skip=1):
+        for i in range(3):  # two edges per period, each followed by `floor` clocks with both low
+            assert _both_low_clocks(p, i) == 2 * floor
+
+
+def test_a_dead_time_register_above_the_build_minimum_is_used_as_written():
+    top, duties = 90, [20000, -9000, 4000]
+    trace = run_pwm(
+        2 * top * 5, constant(top_cycles=top, duty=duties, mode=1, deadtime_cycles=9), min_deadtime_cycles=5
+    )
+    for p in settled(trace, top, skip=1):
+        assert [_both_low_clocks(p, i) for i in range(3)] == [18] * 3
+
+
+@pytest.mark.parametrize("mode", [0, 1])
+def test_the_maximum_duty_caps_full_commands_and_leaves_the_high_side_off_each_period(mode):
+    top, cap = 200, 31130  # 95 %: c = floor(31130 * 200 / 2**15) = 190
+    duties = [-32768, 32767, 12000]  # two above the cap (both signs), one below it
+    trace = run_pwm(
+        2 * top * 6, constant(top_cycles=top, duty=duties, mode=mode, deadtime_cycles=4), max_duty_code=cap
+    )
+    c_cap = cap * top >> 15
+    assert c_cap == 190
+    for p in settled(trace, top, skip=1):
+        for i, d in enumerate(duties):
+            c = min(compare(d, top), c_cap)
+            off = [j for j in range(2 * top) if not bit(p[j][0], i)]
+            if mode == 0:
+                assert len(off) == 2 * (top - c)
+            else:  # the dead time after the rising edge eats into the high time
+                assert len(off) == 2 * (top - c) + 4
+            if abs(d) > cap:  # the refresh window: the 2 (top - c) clocks around the boundary
+                assert set(range(top + c, 2 * top)) | set(range(top - c)) <= set(off)
+                if mode == 1:  # ... with the low side on after the dead time
+                    assert sum(bit(p[j][1], i) for j in range(2 * top)) == 2 * (top - c) - 4
+        assert {bit(d, 0) for _, _, d in p} == {1} and {bit(d, 1) for _, _, d in p} == {0}  # signs kept
+
+
+def test_the_build_limits_are_one_line_errors_naming_the_parameter():
+    with pytest.raises(
+        PwmConfigError, match=r"^min_deadtime_cycles must be an integer in 0\.\.255, not 256$"
+    ):
+        CenterAlignedPwm(3, min_deadtime_cycles=256)
+    with pytest.raises(PwmConfigError, match=r"^max_duty_code must be an integer in 1\.\.32768, not 0$"):
+        CenterAlignedPwm(3, max_duty_code=0)

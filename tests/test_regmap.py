@@ -252,3 +252,27 @@ def test_no_literal_register_address_outside_the_map():
 
 def test_access_kinds_are_the_documented_four():
     assert {a.value for a in Access} == {"RO", "RW", "WO", "W1C"}
+
+
+def test_the_pwm_dead_time_floor_and_duty_cap_are_build_constants_in_config():
+    rm = build_register_map(3, 50_000_000, "both")
+    assert rm.config_field("pwm_min_deadtime_cycles") == 5  # 100 ns of 20 ns clocks, rounded up
+    assert rm.config_field("pwm_max_duty_code") == 1 << 15  # no cap by default
+    assert (rm.definition("PWM_CONFIG").reset >> 8) & 0xFF == 5  # the register reads what is used
+    rm = build_register_map(3, 100_000_000, "pwm", pwm_min_deadtime_cycles=12, pwm_max_duty_code=31130)
+    assert (rm.config_field("pwm_min_deadtime_cycles"), rm.config_field("pwm_max_duty_code")) == (12, 31130)
+    assert build_register_map(3, 50_000_000, "dac").config_field("pwm_max_duty_code") == 0
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"pwm_min_deadtime_cycles": 256}, r"^pwm_min_deadtime_cycles must be"),
+        ({"pwm_max_duty_code": 0}, r"^pwm_max_duty_code must be"),
+        # top 1250: c = 1249, 2 clocks with the high side off, less the 5-clock dead time
+        ({"pwm_max_duty_code": 32760}, r"^pwm_max_duty_code=32760 leaves no bootstrap refresh at PWM_TOP"),
+    ],
+)
+def test_a_pwm_limit_the_build_cannot_honour_is_a_one_line_error_naming_it(kwargs, message):
+    with pytest.raises(RegisterMapError, match=message):
+        build_register_map(3, 50_000_000, "both", **kwargs)

@@ -26,6 +26,7 @@ from deltaservo.hdl.regmap import (
     DEFAULT_CLK_HZ,
     DEFAULT_PWM_FREQUENCY_HZ,
     DEFAULT_SAMPLE_RATE_HZ,
+    PWM_FULL_DUTY_CODE,
     WRITE_EFFECT_CYCLES,
     build_register_map,
 )
@@ -67,6 +68,8 @@ class ServoCoreModel:
         estop_filter_cycles: int = 0,
         pwm_active_low: int = 0,
         watchdog_timeout_cycles: int | None = None,
+        pwm_min_deadtime_cycles: int | None = None,
+        pwm_max_duty_code: int = PWM_FULL_DUTY_CODE,
     ):
         rm = build_register_map(
             n_axes,
@@ -76,6 +79,8 @@ class ServoCoreModel:
             pwm_frequency_hz=pwm_frequency_hz,
             dac_internal_reference=dac_internal_reference,
             watchdog_timeout_cycles=watchdog_timeout_cycles,
+            pwm_min_deadtime_cycles=pwm_min_deadtime_cycles,
+            pwm_max_duty_code=pwm_max_duty_code,
         )
         self.regmap = rm
         self.n_axes = n_axes
@@ -115,6 +120,8 @@ class ServoCoreModel:
             reset("PWM_CONFIG"),
             config_fields,
             pwm_active_low,
+            min_deadtime_cycles=rm.config_field("pwm_min_deadtime_cycles"),
+            max_duty_code=rm.config_field("pwm_max_duty_code") or PWM_FULL_DUTY_CODE,
         )
         cmd.before_apply = self.pwm.advance  # the PWM samples the outgoing set up to the apply
         self.seq_snapshot = 0  # ServoCore's SEQ register, latched on the strobe

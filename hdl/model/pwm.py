@@ -4,10 +4,9 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
-from deltaservo.hdl.formats import COMMAND_FRAC_BITS
 from deltaservo.hdl.model.command import CommandPathModel
 from deltaservo.hdl.model.records import PwmLoad
-from deltaservo.hdl.pwm import MUL_CYCLES_PER_CHANNEL
+from deltaservo.hdl.pwm import FULL_DUTY_CODE, MUL_CYCLES_PER_CHANNEL, capped_compare
 from deltaservo.hdl.regmap import Field
 
 #: what a counter turn sampled: (cycle the compares are ready, top, off, compares, signs)
@@ -42,6 +41,8 @@ class PwmModel:
         "multiply_cycles",
         "loads",
         "active_low",
+        "min_deadtime_cycles",
+        "max_duty_code",
     )
 
     def __init__(
@@ -53,8 +54,13 @@ class PwmModel:
         config: int,
         config_fields: Mapping[str, Field],
         active_low: int = 0,
+        *,
+        min_deadtime_cycles: int = 0,
+        max_duty_code: int = FULL_DUTY_CODE,
     ):
         self.enabled = enabled
+        self.min_deadtime_cycles = min_deadtime_cycles  # mode 1 dead time = max(register, this)
+        self.max_duty_code = max_duty_code  # |duty| above it is computed as it (UQ1.15)
         self.active_low = active_low  # bit i: pair i's pins are inverted (off = 1)
         self.n_axes = n_axes
         self.command = command
@@ -81,7 +87,7 @@ class PwmModel:
                 top = top_in or 1
                 off = top_in == 0
                 duty = self.command.active
-                compares = tuple(abs(v) * top >> COMMAND_FRAC_BITS for v in duty)
+                compares = tuple(capped_compare(v, top, self.max_duty_code) for v in duty)
                 signs = tuple(int(v < 0) for v in duty)
                 ready = turn + self.multiply_cycles
                 if (
@@ -143,7 +149,7 @@ class PwmModel:
             r = top - j if j < top else j - top + 1
             boundary = j == 2 * top - 1
             mode = (config & mode_field.mask) >> mode_field.lsb
-            dead = (config & dead_field.mask) >> dead_field.lsb
+            dead = max((config & dead_field.mask) >> dead_field.lsb, self.min_deadtime_cycles)
             gate = not (safe or blocked or load.off)
             hw = lw = dw = 0
             for i in range(n):

@@ -11,8 +11,12 @@ from __future__ import annotations
 from bisect import bisect_left
 from collections.abc import Sequence
 
-from deltaservo.hdl.model.records import NEVER, SYNC_STAGES, U16_MAX, U32_MASK
+from deltaservo.hdl.model.records import NEVER, SYNC_STAGES, U32_MASK
 from deltaservo.hdl.quadrature import INDEX_LATCH_CYCLES, SETTLE_CYCLES
+from deltaservo.hdl.regmap import ENC_ERROR_COUNT_BITS
+
+#: where ServoCore's error counters saturate
+_COUNT_MAX = (1 << ENC_ERROR_COUNT_BITS) - 1
 
 __all__ = ["QuadratureDecoderModel"]
 
@@ -360,11 +364,11 @@ class QuadratureDecoderModel:
         """The decode stage for filter-stage cycle ``x``: pins ``accepted`` flipped from levels
         ``before``, ``glitches`` runs rejected."""
         if glitches:
-            self.glitch_count = min(self.glitch_count + glitches, U16_MAX)
+            self.glitch_count = min(self.glitch_count + glitches, _COUNT_MAX)
             self.glitch_flag = 1
         ab = accepted & 3
         if ab == 3:
-            if self.illegal_count != U16_MAX:
+            if self.illegal_count != _COUNT_MAX:
                 self.illegal_count += 1
             self.illegal_flag = 1
         elif ab:
