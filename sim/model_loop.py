@@ -33,6 +33,7 @@ this module adds only how the Python FPGA model is stepped.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
@@ -51,7 +52,6 @@ from deltaservo.hdl.regmap import (
     BUS_ACCESS_CYCLES,
     DEFAULT_FILTER_CYCLES,
     WRITE_EFFECT_CYCLES,
-    build_register_map,
 )
 from deltaservo.sim import controllers
 from deltaservo.sim.bittrue import BitTrueLoop, LoopContext, LoopHooks, StopAfterStrobes
@@ -59,6 +59,8 @@ from deltaservo.sim.encoder import pin_events
 from deltaservo.sim.experiments import Experiment, ReferenceTrack, reference_track
 from deltaservo.sim.loop import run_float
 from deltaservo.sim.params import RobotParams
+from deltaservo.sim.project import build_of
+from deltaservo.sim.pwm_drive import PwmVoltage
 from deltaservo.sim.results import FAULT_REGISTERS, FpgaFaults, Run
 from deltaservo.sim.skeleton import Schedule
 
@@ -66,6 +68,7 @@ __all__ = [
     "FpgaPort",
     "ModelLoopError",
     "build_axis_controllers",
+    "default_edge_timing",
     "build_loop",
     "run_model",
     "run_model_with",
@@ -116,6 +119,10 @@ def _fixed_point_law(
         return qmdds.coefficients(law.params, counts_per_rad, cmd_fmt, COMMAND_FULL_SCALE_V, meas_formats)
     if isinstance(law.params, pid.PidParams):
         return qpid.coefficients(law.params, counts_per_rad, cmd_fmt, COMMAND_FULL_SCALE_V, meas_formats)
+    from deltaservo.dsp import adrc, qadrc
+
+    if isinstance(law.params, adrc.AdrcParams):
+        return qadrc.coefficients(law.params, counts_per_rad, cmd_fmt, COMMAND_FULL_SCALE_V, meas_formats)
     raise ModelLoopError(
         f"controller {law.name!r} has no fixed-point implementation (parameters {type(law.params).__name__})"
     )
@@ -133,18 +140,22 @@ def build_axis_controllers(
     laws: Sequence[LawFactory] | None = None,
     target: Target = C28X_150MHZ,
     timing: EdgeTiming | None = None,
+    *,
+    estimator: str = controllers.DEFAULT_ESTIMATOR,
 ) -> tuple[list[AxisController[Any, Any]], ReferenceTrack]:
     """Per axis the bit-true estimator and law for ``controller`` (a name of
     :data:`controllers.CONTROLLERS`), at rest at ``counts0``, and the reference track. The
-    estimator is the fixed-point one of the float design's estimator name; ``laws``: optional
+    estimator is the fixed-point one named ``estimator`` (a name of
+    :data:`deltaservo.dsp.measure.ESTIMATORS`; the float design is built with the float one of
+    that name); ``laws``: optional
     per-axis factories replacing the qmdds/qpid choice (tests inject fakes). ``target`` is
     accepted for the callers' symmetry; the firmware computes the cycles on its own target.
     ``timing``: the FPGA's edge timing, for an estimator that reads it (``mt``); None: the
     default build's (clock, FILTER_CYCLES reset value, the robot's control rate)."""
     if timing is None:
-        timing = _default_edge_timing(params)
+        timing = default_edge_timing(params)
     ref = reference_track(exp, params)
-    designs = controllers.build(controller, exp, params, ref.theta0_rad)
+    designs = controllers.build(controller, exp, params, ref.theta0_rad, estimator=estimator)
     axes: list[AxisController[Any, Any]] = []
     for j, design in enumerate(designs):
         formats = fixed_estimator(design.estimator.name, timing=timing).formats
@@ -155,8 +166,11 @@ def build_axis_controllers(
     return axes, ref
 
 
-def _default_edge_timing(params: RobotParams) -> EdgeTiming:
-    rm = build_register_map()
+def default_edge_timing(params: RobotParams) -> EdgeTiming:
+    """The edge timing of the FPGA build of ``params`` (a project's, sim/project.py; else the
+    library's: its clock, FILTER_CYCLES' reset value) at the robot's control rate: what ``mt``
+    reads on the model backend, and ``export-coeffs`` exports."""
+    rm = build_of(params).register_map(params.timing.control_rate_hz)
     return EdgeTiming(
         rm.clk_hz // params.timing.control_rate_hz,
         min_edge_cycles(DEFAULT_FILTER_CYCLES),
@@ -185,12 +199,25 @@ def _instrument_axes(axes: Sequence[AxisController[Any, Any]]) -> Instrument:
     return inst
 
 
-def run_model(exp: Experiment, controller: str, params: RobotParams, progress=None) -> Run:
+def run_model(
+    exp: Experiment,
+    controller: str,
+    params: RobotParams,
+    progress=None,
+    *,
+    estimator: str = controllers.DEFAULT_ESTIMATOR,
+) -> Run:
     """Run ``exp`` with ``controller`` on the bit-true backend (C28x at 150 MHz, the
-    :mod:`deltaservo.hdl.model` FPGA, reference streamed from the host)."""
+    :mod:`deltaservo.hdl.model` FPGA, reference streamed from the host), every axis measured by
+    the bit-true ``estimator`` (a name of :data:`deltaservo.dsp.measure.ESTIMATORS`)."""
     rate = params.timing.control_rate_hz
     return run_model_with(
-        exp, controller, params, fpga_factory=lambda rm, pins: HdlModelPort(rm, pins, rate), progress=progress
+        exp,
+        controller,
+        params,
+        fpga_factory=lambda rm, pins: HdlModelPort(rm, pins, rate),
+        progress=progress,
+        estimator=estimator,
     )
 
 
@@ -198,17 +225,21 @@ class HdlModelPort:
     """:class:`FpgaPort` over :class:`deltaservo.hdl.model.ServoCoreModel` (built for ``regmap``'s
     parameters; ``start_pins``: per axis the resting ``(a, b)`` levels after reset)."""
 
-    def __init__(self, regmap, start_pins, sample_rate_hz: float):
+    def __init__(self, regmap, start_pins, sample_rate_hz: float, pwm_frequency_hz: float | None = None):
         from deltaservo.hdl.model import ServoCoreModel  # the FPGA engineer's bit-true model
 
         self.regmap = regmap
+        if pwm_frequency_hz is None and regmap.has_pwm:  # the map's own PWM_TOP_CYCLES (round() inverts)
+            pwm_frequency_hz = regmap.clk_hz / (2 * regmap.definition("PWM_TOP_CYCLES").reset)
+        pwm = {} if pwm_frequency_hz is None else {"pwm_frequency_hz": pwm_frequency_hz}
         self.model = ServoCoreModel(
-            regmap.n_axes, regmap.clk_hz, regmap.output, sample_rate_hz=sample_rate_hz
+            regmap.n_axes, regmap.clk_hz, regmap.output, sample_rate_hz=sample_rate_hz, **pwm
         )
         for axis, (a, b) in enumerate(start_pins):
             self.model.set_encoder(axis, 0, a, b, 0)
         self._dac_ptr = 0
         self._en_ptr = 0  # the (0, 0) reset entry too: the drives are off until armed
+        self._pwm_acc = None
 
     def read(self, address, cycle):
         return self.model.read(cycle, address)
@@ -234,6 +265,15 @@ class HdlModelPort:
             self._en_ptr += 1
         out.sort(key=lambda e: e[0])
         return out
+
+    def pwm_accumulators(self, cycle):
+        """Per axis the signed high cycles of ``pwm_h`` before ``cycle`` (sim/pwm_drive.py)."""
+        if self._pwm_acc is None:
+            from deltaservo.sim.pwm_drive import PwmAccumulator
+
+            self._pwm_acc = PwmAccumulator(self.model.pwm_loads, self.regmap.n_axes)
+        self.model.flush_pwm(cycle)
+        return self._pwm_acc(cycle)
 
     def first_irq_high_cycle(self, after):
         m = self.model
@@ -274,15 +314,17 @@ def build_loop(
     strict: bool = False,
     instrument: bool = False,
     isr_extra_dsp_cycles=None,
+    estimator: str = controllers.DEFAULT_ESTIMATOR,
 ) -> BitTrueLoop:
     """The objects of one bit-true run, built once for the model backend and the co-simulation
     (options as in :func:`run_model_with`; ``regmap``: the FPGA build's map, default a 3-axis DAC
     build at ``clk_hz`` for the control rate)."""
     if reference_source not in ("stream", "stored"):
         raise ModelLoopError(f"reference_source must be 'stream' or 'stored', not {reference_source!r}")
-    if regmap is None:
-        clk = clk_hz if clk_hz is not None else build_register_map().clk_hz
-        regmap = build_register_map(3, clk, "dac", sample_rate_hz=params.timing.control_rate_hz)
+    if regmap is None:  # the project's build (sim/project.py), a plain RobotParams: 3 axes, DAC
+        build = build_of(params)
+        build = dataclasses.replace(build, clk_hz=clk_hz) if clk_hz is not None else build
+        regmap = build.register_map(params.timing.control_rate_hz)
     tb = TimeBase(
         clk_hz=regmap.clk_hz,
         plant_rate_hz=params.timing.plant_rate_hz,
@@ -294,7 +336,9 @@ def build_loop(
     counts = list(schedule.counts0)
     enc_status = regmap.definition("ENC_STATUS").field("direction").lsb
     timing = EdgeTiming(tb.sample_period_cycles, min_edge_cycles(filter_cycles), enc_status)
-    axes, ref = build_axis_controllers(controller, exp, params, counts, modules, target, timing)
+    axes, ref = build_axis_controllers(
+        controller, exp, params, counts, modules, target, timing, estimator=estimator
+    )
     samples = _host_samples(axes, ref)
     inst = _instrument_axes(axes) if instrument else None
     source = StreamedReference(samples) if reference_source == "stream" else StoredReference(samples)
@@ -334,9 +378,12 @@ def run_model_with(
     hooks: LoopHooks | None = None,
     loop_hook=None,
     backend: str = "model",
+    estimator: str = controllers.DEFAULT_ESTIMATOR,
 ) -> Run:
     """The bit-true loop with every part chosen: ``fpga_factory(regmap, start_pins) -> FpgaPort``;
-    ``target`` the DSP; ``reference_source`` "stream" (host link) or "stored" (DSP RAM);
+    ``target`` the DSP; ``estimator`` the axes' bit-true velocity estimator (a name of
+    :data:`deltaservo.dsp.measure.ESTIMATORS`; the firmware reads the registers it declares);
+    ``reference_source`` "stream" (host link) or "stored" (DSP RAM);
     ``stop_after_strobes``: the firmware stops servicing interrupts after that many (watchdog
     test; :class:`~deltaservo.sim.bittrue.StopAfterStrobes`, or any ``hooks``);
     ``isr_extra_dsp_cycles``: strobe -> extra DSP cycles of that interrupt (a missed deadline, see
@@ -359,6 +406,7 @@ def run_model_with(
         strict=strict,
         instrument=instrument,
         isr_extra_dsp_cycles=isr_extra_dsp_cycles,
+        estimator=estimator,
     )
     if loop_hook is not None:
         loop_hook(loop)
@@ -383,6 +431,7 @@ def run_model_with(
     codes = [0, 0, 0]
     enabled = 1
     u = [0.0, 0.0, 0.0]
+    pwm = None if loop.regmap.has_dac else PwmVoltage(tb.cycles_per_plant_step)  # sim/pwm_drive.py
     results = []
     gen = pending = None
     queued = []  # strobes whose interrupt waits for the running one
@@ -399,6 +448,8 @@ def run_model_with(
                 else:
                     enabled = int(value)
             u = [command_to_volts(c) for c in codes] if enabled else [0.0, 0.0, 0.0]
+        if pwm is not None:  # a PWM-only build: the bridge's mean voltage over the step before
+            u = pwm.volts(fpga.pwm_accumulators(t_n), enabled)
         for j, edges in enumerate(boundary(n, u, enabled)):
             if edges:
                 pins(j, pin_events(edges))
@@ -432,11 +483,24 @@ def run_model_with(
 
 
 def run_float_delayed(
-    exp: Experiment, controller: str, params: RobotParams, delay_plant_steps: int = 1, progress=None
+    exp: Experiment,
+    controller: str,
+    params: RobotParams,
+    delay_plant_steps: int = 1,
+    progress=None,
+    *,
+    estimator: str = controllers.DEFAULT_ESTIMATOR,
 ) -> Run:
     """The float loop (:func:`deltaservo.sim.loop.run_float`) with the bit-true loop's latency:
     each command reaches the plant ``delay_plant_steps`` plant steps after its sample."""
     try:
-        return run_float(exp, controller, params, progress=progress, delay_plant_steps=delay_plant_steps)
+        return run_float(
+            exp,
+            controller,
+            params,
+            progress=progress,
+            delay_plant_steps=delay_plant_steps,
+            estimator=estimator,
+        )
     except ValueError as exc:
         raise ModelLoopError(str(exc)) from None

@@ -15,7 +15,8 @@ import time
 
 from deltaservo.common import StagedOutput, check_output_folder
 from deltaservo.sim import report
-from deltaservo.sim.experiments import EXPERIMENTS, Run
+from deltaservo.sim.controllers import DEFAULT_ESTIMATOR
+from deltaservo.sim.experiments import EXPERIMENTS, Experiment, Run
 from deltaservo.sim.params import RobotParams
 
 __all__ = [
@@ -26,6 +27,9 @@ __all__ = [
     "parse_controllers",
     "check_backend",
     "check_experiment",
+    "check_velocity",
+    "add_velocity_argument",
+    "add_reference_arguments",
     "result_set",
     "estimate_wall_s",
 ]
@@ -83,11 +87,12 @@ def check_backend(backend: str, params: RobotParams) -> None:
     if backend in ("model", "sil", "pil"):  # sil and pil run the model backend's loop
         from deltaservo.dsp.target import C28X_150MHZ
         from deltaservo.firmware_model.timebase import TimeBase, TimeBaseError
-        from deltaservo.hdl.regmap import DEFAULT_CLK_HZ
+        from deltaservo.sim.project import build_of, check_closed_loop_build
 
+        check_closed_loop_build(build_of(params))
         try:
             TimeBase(
-                clk_hz=DEFAULT_CLK_HZ,
+                clk_hz=build_of(params).clk_hz,
                 plant_rate_hz=params.timing.plant_rate_hz,
                 control_rate_hz=params.timing.control_rate_hz,
                 dsp_clock_hz=C28X_150MHZ.clock_hz,
@@ -97,30 +102,40 @@ def check_backend(backend: str, params: RobotParams) -> None:
 
 
 def check_experiment(
-    name: str, controllers: list[str], params: RobotParams, backend: str, velocity: str | None = None
+    name: str,
+    controllers: list[str],
+    params: RobotParams,
+    backend: str,
+    *,
+    estimator: str = DEFAULT_ESTIMATOR,
+    experiment: Experiment | None = None,
 ) -> None:
     """Everything a run of ``name`` needs, checked before the first run starts (one-line
-    ValueError): known experiment, controllers and backend, a reachable reference, a stable plant,
-    and every controller's design (on the model backend also its fixed-point coefficients)."""
+    ValueError): known experiment, controllers and backend, an estimator the backend runs
+    (:func:`check_velocity`), a reachable reference the drives can follow
+    (:func:`~deltaservo.sim.experiments.check_reference`), a stable plant, and every controller's
+    design (on the model backend also its fixed-point coefficients). ``experiment``: the
+    :class:`~deltaservo.sim.experiments.Experiment` to run instead of the registry's ``name``
+    (a CSV path, a pick-place cycle time: :func:`~deltaservo.sim.experiments.resolve`)."""
     from deltaservo.sim import controllers as ctl
-    from deltaservo.sim.experiments import reference_track
+    from deltaservo.sim.experiments import check_reference, reference_track
     from deltaservo.sim.plant import DeltaPlant
 
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; choose from {', '.join(EXPERIMENTS)}")
     validate_controllers(controllers)
     check_backend(backend, params)
-    _check_velocity(velocity, backend)
-    exp = EXPERIMENTS[name]
+    check_velocity(estimator, backend)
+    exp = experiment if experiment is not None else EXPERIMENTS[name]
+    check_reference(exp, params)
     ref = reference_track(exp, params)
     counts = list(DeltaPlant(params, theta0_rad=ref.theta0_rad).encoder_counts())
-    with _estimator(velocity):
-        for c in controllers:
-            ctl.build(c, exp, params, ref.theta0_rad)
-            if backend in ("model", "sil", "pil"):
-                from deltaservo.sim.model_loop import build_axis_controllers
+    for c in controllers:
+        ctl.build(c, exp, params, ref.theta0_rad, estimator=estimator)
+        if backend in ("model", "sil", "pil"):
+            from deltaservo.sim.model_loop import build_axis_controllers
 
-                build_axis_controllers(c, exp, params, counts)
+            build_axis_controllers(c, exp, params, counts, estimator=estimator)
 
 
 def result_set(backend: str) -> list[str]:
@@ -128,37 +143,60 @@ def result_set(backend: str) -> list[str]:
     return [f"*_{backend}.csv", f"summary_{backend}.json", backend]
 
 
-def estimate_wall_s(name: str, n_controllers: int, params: RobotParams, backend: str) -> float:
+def estimate_wall_s(
+    name: str, n_controllers: int, params: RobotParams, backend: str, experiment: Experiment | None = None
+) -> float:
     """Rough wall time of :func:`run_experiment` (plant steps times a measured cost per step)."""
-    steps = EXPERIMENTS[name].duration_s * params.timing.plant_rate_hz
+    exp = experiment if experiment is not None else EXPERIMENTS[name]
+    steps = exp.duration_s * params.timing.plant_rate_hz
     return n_controllers * steps * _STEP_COST_S.get(backend, _STEP_COST_S["model"])
 
 
-def _check_velocity(velocity: str | None, backend: str) -> None:
-    """A one-line ValueError naming ``--velocity`` unless the backend can run that estimator."""
+def add_velocity_argument(parser, recorded: str = 'in the CSV and the summary JSON as "velocity"') -> None:
+    """The ``--velocity`` option of ``experiment``, ``cosim`` and ``demo``: the estimator of every
+    law (``dest="velocity"``, default :data:`~deltaservo.sim.controllers.DEFAULT_ESTIMATOR`);
+    ``recorded`` says where the command writes it."""
     from deltaservo.dsp.measure import ESTIMATORS
 
-    if velocity is None:
-        return
-    if velocity not in ESTIMATORS:
+    parser.add_argument(
+        "--velocity",
+        choices=list(ESTIMATORS),
+        default=DEFAULT_ESTIMATOR,
+        help="velocity estimator of every law: backdiff (backward difference of the counts), mt "
+        "(M/T method on the FPGA's edge timing) or mtdiff (mt's interpolated position, "
+        f"differenced); default: %(default)s; recorded {recorded} (docs/control.md)",
+    )
+
+
+def add_reference_arguments(parser) -> None:
+    """``--path`` and ``--cycle-s`` of ``experiment`` and ``cosim`` (read by
+    :func:`~deltaservo.sim.experiments.resolve`)."""
+    from deltaservo.sim.paths import MAX_ROW_STEP_S
+    from deltaservo.sim.pick_place import CYCLE_RANGE_S, DEFAULT_CYCLE_S
+
+    parser.add_argument(
+        "--path",
+        metavar="FILE.csv",
+        help="the path experiment's reference: a CSV of t_s with x_mm,y_mm,z_mm or "
+        f"theta1_rad,theta2_rad,theta3_rad (rows at most {MAX_ROW_STEP_S:g} s apart, resampled to the "
+        "control rate; docs/paths.md)",
+    )
+    parser.add_argument(
+        "--cycle-s",
+        type=float,
+        metavar="S",
+        help=f"pick-place: motion time of the round trip, {CYCLE_RANGE_S[0]:g}..{CYCLE_RANGE_S[1]:g} s "
+        f"(default {DEFAULT_CYCLE_S:g}; refused if the drives cannot follow it)",
+    )
+
+
+def check_velocity(velocity: str, backend: str) -> None:
+    """A one-line ValueError naming ``--velocity`` unless ``velocity`` is an estimator (a name of
+    ``dsp.measure.ESTIMATORS``) the backend can run ("cosim" runs every one the model does)."""
+    from deltaservo.dsp.measure import ESTIMATORS
+
+    if not isinstance(velocity, str) or velocity not in ESTIMATORS:
         raise ValueError(f"--velocity must be one of {', '.join(ESTIMATORS)}, not {velocity!r}")
-    if velocity in ("mt", "mtdiff") and backend == "float":
-        raise ValueError(
-            f"--velocity {velocity} needs the model backend: the float backend does not yet "
-            "supply the encoder's edge times (issue 12 item 1)"
-        )
-    if velocity in ("mt", "mtdiff") and backend in ("sil", "pil"):
-        raise ValueError(
-            f"--velocity {velocity} cannot run on the {backend} backend: the C generator "
-            "translates only the backdiff estimator (docs/firmware-c.md)"
-        )
-
-
-def _estimator(velocity: str | None):
-    """The context that makes every law use ``velocity`` (None: the default, nothing to enter)."""
-    from deltaservo.sim.controllers import velocity_estimator
-
-    return velocity_estimator(velocity) if velocity else contextlib.nullcontext()
 
 
 def _runner(backend: str):
@@ -189,7 +227,9 @@ def run_experiment(
     out_dir: pathlib.Path | None = None,
     plots: bool = True,
     progress: bool = True,
-    velocity: str | None = None,
+    *,
+    estimator: str = DEFAULT_ESTIMATOR,
+    experiment: Experiment | None = None,
 ) -> tuple[list[Run], list[dict]]:
     """Run experiment ``name`` once per controller; write CSV, JSON and PNGs under ``out_dir/name``.
 
@@ -197,17 +237,23 @@ def run_experiment(
     done, and then this backend's result set in ``out_dir/name`` is replaced as a whole
     (:func:`result_set`). A failure or Ctrl-C leaves ``out_dir`` as it was.
 
-    ``velocity``: the laws' estimator (a name of ``dsp.measure.ESTIMATORS``), recorded as
-    "velocity" in each summary run entry and as a CSV column; None: backdiff, not recorded (the
-    outputs stay those from before the option).
+    ``estimator``: every law's velocity estimator (a name of ``dsp.measure.ESTIMATORS``, passed
+    to the backend's runner), recorded as "velocity" in each summary run entry and as the CSV's
+    last column.
+
+    ``experiment``: run this :class:`~deltaservo.sim.experiments.Experiment` (named ``name``)
+    instead of the registry's; its own figures (pick-place) join each summary run entry
+    (:func:`~deltaservo.sim.experiments.extra_metrics`).
     """
-    check_experiment(name, controllers, params, backend, velocity)
+    from deltaservo.sim.experiments import extra_metrics
+
+    check_experiment(name, controllers, params, backend, estimator=estimator, experiment=experiment)
     run = _runner(backend)
-    exp = EXPERIMENTS[name]
+    exp = experiment if experiment is not None else EXPERIMENTS[name]
     folder = pathlib.Path(out_dir) / name if out_dir is not None else None
     if folder is not None:
         check_output_folder(folder)
-    estimate = estimate_wall_s(name, len(controllers), params, backend)
+    estimate = estimate_wall_s(name, len(controllers), params, backend, exp)
     long_run = estimate > LONG_RUN_S
     if long_run:
         print(
@@ -224,17 +270,14 @@ def run_experiment(
         for i, ctrl in enumerate(controllers, start=1):
             n = int(round(exp.duration_s * params.timing.control_rate_hz))
             # a bar only on a terminal: in a log it is a wall of carriage returns
-            with (
-                tqdm(
-                    total=n,
-                    desc=f"{name}/{ctrl}/{backend}",
-                    unit="sample",
-                    disable=not (progress and sys.stderr.isatty()),
-                    leave=False,
-                ) as bar,
-                _estimator(velocity),
-            ):
-                r = run(exp, ctrl, params, progress=bar.update)
+            with tqdm(
+                total=n,
+                desc=f"{name}/{ctrl}/{backend}",
+                unit="sample",
+                disable=not (progress and sys.stderr.isatty()),
+                leave=False,
+            ) as bar:
+                r = run(exp, ctrl, params, progress=bar.update, estimator=estimator)
             if long_run:
                 print(
                     f"  {name}/{ctrl}/{backend} done ({i} of {len(controllers)}, "
@@ -242,14 +285,21 @@ def run_experiment(
                     file=sys.stderr,
                 )
             runs.append(r)
-            summaries.append(report.summarize(r, params))
-            if velocity:
-                summaries[-1]["velocity"] = velocity
+            summary = report.summarize(r, params) | {"velocity": estimator}
+            summaries.append(summary | extra_metrics(exp, r, params))
         if stage is not None:
             for r in runs:
-                report.write_csv(r, stage / f"{r.controller}_{backend}.csv", velocity=velocity)
+                report.write_csv(r, stage / f"{r.controller}_{backend}.csv", velocity=estimator)
             report.write_json(
-                {"experiment": name, "backend": backend, "runs": summaries}, stage / f"summary_{backend}.json"
+                {
+                    "experiment": name,
+                    "backend": backend,
+                    **report.summary_header(  # the project and the designs, for the runs' estimator
+                        params, report.design_record(params, controllers, exp, summaries[0].get("velocity"))
+                    ),
+                    "runs": summaries,
+                },
+                stage / f"summary_{backend}.json",
             )
             if plots:
                 from deltaservo.sim.plots import plot_runs

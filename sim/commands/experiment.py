@@ -1,19 +1,23 @@
-"""``deltaservo experiment step|trajectory``: one of the paper's experiments, several controllers."""
+"""``deltaservo experiment NAME``: one of the paper's experiments, pick-place or a CSV path, several
+controllers."""
 
 HELP = (
-    "run one of the paper's experiments (step, trajectory, or the 4 Hz stress case) and write metrics, "
-    "CSV, JSON and plots"
+    "run one of the paper's experiments (step, trajectory, or the 4 Hz stress case), the pick-place "
+    "cycle or a CSV path and write metrics, CSV, JSON and plots"
 )
 
 
 def add_arguments(parser):
     from deltaservo.sim.experiments import EXPERIMENTS
+    from deltaservo.sim.runner import add_reference_arguments, add_velocity_argument
 
     parser.add_argument(
         "name",
         choices=list(EXPERIMENTS),
-        help="step (Experiment 1), trajectory (Experiment 2) or trajectory-fast (its 4 Hz stress case)",
+        help="step (Experiment 1), trajectory (Experiment 2), trajectory-fast (its 4 Hz stress case), "
+        "pick-place (the Adept cycle) or path (a reference from --path FILE.csv); docs/paths.md",
     )
+    add_reference_arguments(parser)
     parser.add_argument(
         "--controller",
         default="mdds,pid-paper,pid-tuned",
@@ -28,24 +32,24 @@ def add_arguments(parser):
         "emulated Cortex-M4); default: %(default)s",
     )
     parser.add_argument("--config", metavar="FILE", help="robot parameters (TOML, see docs/robot.md)")
+    from deltaservo.sim.project import add_project_option
+
+    add_project_option(parser)
     parser.add_argument("--out", default="out", metavar="DIR", help="output folder (default: %(default)s)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    parser.add_argument(
-        "--velocity",
-        choices=["backdiff", "mt", "mtdiff"],
-        default=None,
-        help="velocity estimator of every law (default: backdiff, not recorded); "
-        'given, it is recorded in the CSV and the summary JSON as "velocity"',
-    )
+    add_velocity_argument(parser)
 
 
 def run(args) -> int:
     from deltaservo.sim import report
-    from deltaservo.sim.params import RobotParams, load_params
+    from deltaservo.sim.experiments import resolve
+    from deltaservo.sim.pick_place import format_points
+    from deltaservo.sim.project import project_from_args
     from deltaservo.sim.runner import parse_controllers, run_experiment
 
     controllers = parse_controllers(args.controller)
-    params = load_params(args.config) if args.config else RobotParams()
+    params = project_from_args(args)  # --project or --config (sim/project.py)
+    exp = resolve(args.name, params, path=args.path, cycle_s=args.cycle_s)
     _, summaries = run_experiment(
         args.name,
         controllers,
@@ -53,8 +57,12 @@ def run(args) -> int:
         backend=args.backend,
         out_dir=args.out,
         plots=not args.no_plots,
-        velocity=args.velocity,
+        estimator=args.velocity,
+        experiment=exp,
     )
+    print(report.format_design(params, report.design_record(params, controllers, exp, args.velocity)))
     print(report.format_table(summaries))
+    if exp.kind == "pick-place":
+        print(format_points(summaries))
     print(f"wrote {args.out}/{args.name}/")
     return 0

@@ -39,6 +39,7 @@ import numpy as np
 
 from deltaservo.common.numbers import require_number
 from deltaservo.hdl.regmap import BUS_ACCESS_CYCLES
+from deltaservo.sim.controllers import DEFAULT_ESTIMATOR
 from deltaservo.sim.cosim.build import JOB_FILE, RESULT_FILE
 
 __all__ = [
@@ -79,27 +80,51 @@ class CosimJobError(ValueError):
 
 
 # --- set-up: the model backend's (deltaservo.sim.model_loop.build_loop) -----------------------
-def _experiment(name: str, duration_s: float | None):
-    from deltaservo.sim.experiments import EXPERIMENTS
+def _experiment(name, duration_s: float | None, spec: dict | None = None, params=None):
+    """The job's experiment: ``name`` an :class:`~deltaservo.sim.experiments.Experiment` or a
+    registry name, rebuilt with the job's ``spec`` (:func:`~deltaservo.sim.experiments.to_spec`:
+    a CSV path, a pick-place cycle time) for ``params``; shortened to ``duration_s``."""
+    from deltaservo.sim.experiments import EXPERIMENTS, Experiment, from_spec
 
-    if name not in EXPERIMENTS:
+    if isinstance(name, Experiment):
+        exp = name
+    elif name not in EXPERIMENTS:
         raise CosimJobError(f"unknown experiment {name!r}; choose from {', '.join(EXPERIMENTS)}")
-    exp = EXPERIMENTS[name]
+    else:
+        exp = from_spec(name, spec, params) if spec else EXPERIMENTS[name]
     if duration_s is not None:
         require_number("duration_s", duration_s, 0, lo_open=True, error=CosimJobError)
         exp = dataclasses.replace(exp, duration_s=float(duration_s))
     return exp
 
 
-def _params(config: str | None):
+def _params(config: str | dict | None):
+    """The robot of a job's ``config``: a robot file, a project's values (``sim.project.as_tables``,
+    what :func:`run_cosim` sends for a ``project``) or None (the defaults)."""
     from deltaservo.sim.params import RobotParams, load_params
 
+    if isinstance(config, dict):
+        from deltaservo.sim.project import project_from_data
+
+        return project_from_data(config)
     return load_params(config) if config else RobotParams()
+
+
+def _estimator(name) -> str:
+    """``name`` if it is an estimator of ``dsp.measure.ESTIMATORS``, else a one-line
+    :class:`CosimJobError` naming ``--velocity``."""
+    from deltaservo.dsp.measure import ESTIMATORS
+
+    if not isinstance(name, str) or name not in ESTIMATORS:
+        raise CosimJobError(f"--velocity must be one of {', '.join(ESTIMATORS)}, not {name!r}")
+    return name
 
 
 def loop_setup(job: dict):
     """The :class:`~deltaservo.sim.bittrue.BitTrueLoop` of ``job``, built by the model backend's
-    :func:`~deltaservo.sim.model_loop.build_loop` for the job's FPGA build (t0 not yet known)."""
+    :func:`~deltaservo.sim.model_loop.build_loop` for the job's FPGA build (t0 not yet known),
+    with the job's ``"velocity"`` estimator (required: the simulator's process has no default of
+    its own, so a job that forgets it cannot silently run another estimator than the host's)."""
     from deltaservo.hdl.regmap import build_register_map
     from deltaservo.sim import model_loop
 
@@ -112,10 +137,14 @@ def loop_setup(job: dict):
         pwm_frequency_hz=b["pwm_frequency_hz"],
     )
     extra = {int(k): v for k, v in (job.get("isr_extra_dsp_cycles") or {}).items()}  # JSON keys are str
+    if "velocity" not in job:
+        raise CosimJobError("the job names no velocity estimator (its 'velocity' key)")
+    params = _params(job.get("config"))
     return model_loop.build_loop(
-        _experiment(job["experiment"], job.get("duration_s")),
+        _experiment(job["experiment"], job.get("duration_s"), job.get("reference"), params),
         job["controller"],
-        _params(job.get("config")),
+        params,
+        estimator=_estimator(job["velocity"]),
         regmap=regmap,
         filter_cycles=job.get("filter_cycles", 3),
         apply_delay_cycles=job.get("apply_delay_cycles", model_loop.DEFAULT_APPLY_DELAY_CYCLES),
@@ -203,19 +232,27 @@ async def closed_loop(dut, job: dict, hooks=None, testbench_cls=None) -> dict:
     ctx = LoopContext(loop, tbase, tb=tb, bus=bus, adapter=adapter)
     wall_loop0 = time.perf_counter()
 
+    from deltaservo.sim.pwm_drive import PwmVoltage
+
+    pwm = None if rm.has_dac else PwmVoltage(tbase.cycles_per_plant_step)
+
     async def plant_task():
         last_ldac = tb.dac_stats()["ldac_count"] if rm.has_dac else 0
         for n in range(loop.n_boundaries):
             await tb.wait_cycle(tbase.boundary_cycle(n))
             hooks.on_boundary(n, ctx)
             en = tb.drive_enable()
-            if en:
+            if pwm is not None:  # a PWM-only build: the bridge's mean voltage (sim/pwm_drive.py)
+                u = pwm.volts(tb.pwm_accumulators(), en)
+            elif en:
                 u = [command_to_volts(c) if c is not None else 0.0 for c in tb.dac_commands()]
             else:
                 u = [0.0] * n_ax
             for j, edges in enumerate(loop.boundary(n, u, en)):
                 adapter.add(j, edges)
-            if n % per == 1:  # LDAC records are updated on the edge ending its cycle: read later
+            if (
+                rm.has_dac and n % per == 1
+            ):  # LDAC records are updated on the edge ending its cycle: read later
                 st = tb.dac_stats()
                 if st["ldac_count"] != last_ldac:
                     loop.note_ldac(st["ldac_cycle"])
@@ -263,6 +300,8 @@ async def closed_loop(dut, job: dict, hooks=None, testbench_cls=None) -> dict:
     return {
         "experiment": run.experiment,
         "controller": run.controller,
+        # what the firmware model here ran (the host checks it against the job's)
+        "velocity": sorted({a.estimator.name for a in loop.axes}),
         "counts": run.counts.tolist(),
         "u_v": run.u_v.tolist(),
         "meta": run.meta.to_json(),
@@ -332,22 +371,31 @@ if _cocotb is not None:
 
 # --- host side ----------------------------------------------------------------------------------
 def run_cosim(
-    experiment: str,
+    experiment,
     controller: str,
     *,
     simulator: str = "icarus",
     duration_s: float | None = None,
     config: str | None = None,
+    project=None,
     out_dir=None,
     waves: bool = False,
     fault: dict | None = None,
     cache_dir=None,
     progress=None,
     pgo: bool = True,
+    estimator: str = DEFAULT_ESTIMATOR,
     **loop_options,
 ):
-    """Run ``experiment`` with ``controller`` in co-simulation and return its
+    """Run ``experiment`` (a registry name or an :class:`~deltaservo.sim.experiments.Experiment`,
+    e.g. a CSV path or a pick-place cycle time, carried in the job as its ``"reference"`` spec)
+    with ``controller`` in co-simulation and return its
     :class:`~deltaservo.sim.experiments.Run` (``backend="cosim"``).
+
+    ``estimator``: every axis's bit-true velocity estimator (a name of
+    ``dsp.measure.ESTIMATORS``), carried to the simulator's process in the job (``"velocity"``);
+    the firmware model there reads the registers it declares, and the test body's record says
+    which one it ran (checked here).
 
     ``duration_s`` shortens the experiment; ``config`` a robot TOML; ``out_dir`` the test folder
     (default: a fresh temporary one); ``waves`` writes ``waves.fst`` there; ``fault`` a fault
@@ -355,7 +403,8 @@ def run_cosim(
     twice a second from a helper thread with the simulated seconds done (polled from the test
     body's :data:`PROGRESS_FILE`); ``pgo=False`` builds Verilator without profile-guided
     optimisation (``BuildConfig.pgo``: a shorter build for short runs, such as the tests'; Icarus
-    ignores it and keeps its one build); ``loop_options``: ``apply_delay_cycles``,
+    ignores it and keeps its one build); ``project``: a :class:`~deltaservo.sim.project.Project`
+    (robot, FPGA build, design) used instead of ``config``; ``loop_options``: ``apply_delay_cycles``,
     ``watchdog_strobes``, ``filter_cycles``, ``reference_source``, ``isr_extra_dsp_cycles`` (as in
     ``run_model_with``).
     """
@@ -363,8 +412,11 @@ def run_cosim(
 
     from deltaservo.sim import controllers as ctl
     from deltaservo.sim.cosim.build import BuildConfig, build
+    from deltaservo.sim.experiments import to_spec
+    from deltaservo.sim.project import as_tables, build_of, check_closed_loop_build
 
     exp = _experiment(experiment, duration_s)
+    _estimator(estimator)
     if controller not in ctl.CONTROLLERS:
         raise CosimJobError(f"unknown controller {controller!r}; choose from {', '.join(ctl.CONTROLLERS)}")
     known = {
@@ -377,10 +429,14 @@ def run_cosim(
     for key in loop_options:
         if key not in known:
             raise CosimJobError(f"unknown loop option {key!r}; choose from {', '.join(sorted(known))}")
-    params = _params(config)
+    params = project if project is not None else _params(config)
+    fpga = build_of(params)  # a project's build (sim/project.py); a robot file: 3 axes, DAC
+    check_closed_loop_build(fpga)
     cfg = BuildConfig(
-        n_axes=3,
-        output="dac",
+        n_axes=fpga.axes,
+        clk_hz=fpga.clk_hz,
+        output=fpga.output,
+        pwm_frequency_hz=fpga.pwm_hz,
         sample_rate_hz=float(params.timing.control_rate_hz),
         simulator=simulator,
         waves=waves,
@@ -389,11 +445,17 @@ def run_cosim(
     b = build(cfg, cache_dir)
     folder = Path(out_dir) if out_dir is not None else Path(tempfile.mkdtemp(prefix="deltaservo-cosim-"))
     job = {
-        "experiment": experiment,
+        "experiment": exp.name,
+        "reference": to_spec(exp),
         "controller": controller,
         "duration_s": duration_s,
-        "config": str(Path(config).absolute()) if config else None,
+        "config": as_tables(project)
+        if project is not None
+        else str(Path(config).absolute())
+        if config
+        else None,
         "fault": fault,
+        "velocity": estimator,
         **loop_options,
     }
     t_wall = time.perf_counter()
@@ -402,7 +464,7 @@ def run_cosim(
     stop = threading.Event()
     poller = None
     if progress is not None:
-        rate = float(_params(config).timing.control_rate_hz)
+        rate = float(params.timing.control_rate_hz)
 
         def poll():
             last = None
@@ -430,6 +492,10 @@ def run_cosim(
         if p is not None:
             progress(p[0] / rate, p[1] / rate)
     wall = time.perf_counter() - t_wall
+    if res.get("velocity") != [estimator]:
+        raise CosimJobError(
+            f"the co-simulation ran the estimator {res.get('velocity')!r}, not the job's {estimator!r}"
+        )
     return run_from_record(res, exp, params, process_wall_s=wall, folder=str(folder))
 
 
