@@ -13,9 +13,15 @@ Data flow per sample period (``sync`` clocks; ``t0`` = strobe cycle, phase 0)::
     ta+1    DAC: the SPI transfer of all channels starts (Ad5754Master ``start``), LDAC at its
             end updates every channel at once. PWM: compares load at the next counter == 0.
 
-Safe state (``SafetyMonitor.safe``: watchdog or e-stop): PWM outputs low at once, drive_enable low,
-and a DAC update with the 0 V code (0x0000) on every channel starts as soon as the DAC is idle;
-while safe, every DAC update sends 0 V whatever the command.
+Drive enable (``drive_enable_n``, active low, a flip-flop, 1 through and after reset): the drives
+are off until the firmware pulses TRIGGER.arm and a command set is applied after it; any safe state
+turns them off again in the same clock, disarms, and zeroes the active command set, so nothing
+returns after TRIGGER.clear_faults without a new arm and a fresh applied set. While the drives
+are off, the PWM outputs are low and every DAC update sends the 0 V code.
+
+Safe state (``SafetyMonitor.safe``: strobe watchdog, clock watchdog or e-stop): PWM outputs low at
+once, drive_enable_n high, and a DAC update with the 0 V code (0x0000) on every channel starts as
+soon as the DAC is idle.
 
 The register map is :func:`~deltaservo.hdl.regmap.build_register_map` of the same parameters
 (``self.regmap``). Pins (all ``sync``-domain, except the raw encoder, e-stop and SPI inputs, which
@@ -26,18 +32,18 @@ frame and maximum SCLK in :mod:`deltaservo.hdl.spi`); then ``enc_a``, ``enc_b``,
 ``enc_index: In(n_axes)``, ``estop_n: In(1)`` (active low), with a DAC: ``dac_sclk``,
 ``dac_sdin``, ``dac_sync_n``, ``dac_ldac_n: Out(n_dacs)`` (one AD5754R per 4 axes: channel k of
 DAC j is axis 4j + k; only the channels of existing axes are shifted and powered up), with PWM:
-``pwm_h``, ``pwm_l``, ``pwm_dir: Out(n_axes)``, then ``drive_enable: Out(1)``, ``irq: Out(1)``.
+``pwm_h``, ``pwm_l``, ``pwm_dir: Out(n_axes)``, then ``drive_enable_n: Out(1)`` (active low), ``irq: Out(1)``.
 """
 
 from __future__ import annotations
 
-from amaranth import Module, Mux, Signal
+from amaranth import Module, Signal
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from deltaservo.hdl.bank import RegisterBank, wishbone_signature
 from deltaservo.hdl.command import CommandPath
-from deltaservo.hdl.dac import Ad5754Master
+from deltaservo.hdl.dac import Ad5754Master, check_timing, dac_timing
 from deltaservo.hdl.formats import COMMAND_BITS
 from deltaservo.hdl.pwm import CenterAlignedPwm
 from deltaservo.hdl.quadrature import QuadratureDecoder
@@ -45,6 +51,8 @@ from deltaservo.hdl.regmap import (
     DEFAULT_CLK_HZ,
     DEFAULT_PWM_FREQUENCY_HZ,
     DEFAULT_SAMPLE_RATE_HZ,
+    ENC_ERROR_COUNT_BITS,
+    PWM_FULL_DUTY_CODE,
     build_register_map,
 )
 from deltaservo.hdl.safety import SafetyMonitor
@@ -65,8 +73,15 @@ class ServoCore(wiring.Component):
     """Top level: ``n_axes`` (1..8) encoder inputs, command outputs ``output`` ("dac", "pwm",
     "both"), host interface ``bus`` (:data:`BUS_KINDS`). ``clk_hz`` (integer Hz, ≥ 1 MHz) sets
     CLK_HZ and the reset values of SAMPLE_PERIOD_CYCLES (``sample_rate_hz``), PWM_TOP_CYCLES
-    (``pwm_frequency_hz``) and DAC_SCLK_DIV (SCLK ≤ 30 MHz). Bad parameters raise ValueError
-    naming the value.
+    (``pwm_frequency_hz``) and DAC_SCLK_DIV (SCLK ≤ 30 MHz). ``dac_internal_reference`` False: an
+    external reference on REFIN (the AD5754R's internal one stays powered down);
+    ``estop_filter_cycles`` N >= 2: the e-stop pin must read low for N consecutive clocks (off by
+    default, see :class:`~deltaservo.hdl.safety.SafetyMonitor`); ``pwm_active_low`` bit i: the PWM
+    pair of axis i is active low (off = 1, see :class:`~deltaservo.hdl.pwm.CenterAlignedPwm`);
+    ``watchdog_timeout_cycles`` fixes the clock watchdog (default 20 ms of clocks);
+    ``pwm_min_deadtime_cycles`` and ``pwm_max_duty_code`` are the PWM's dead-time floor and duty
+    cap (:func:`~deltaservo.hdl.regmap.build_register_map`, shown in CONFIG). Bad parameters raise
+    ValueError naming the value.
 
     Latencies: strobe -> snapshot readable and irq high: 1 clock. Bus: one wait state, ack and
     data 2 clocks after the request, a write in its register 2 clocks after it
@@ -85,16 +100,53 @@ class ServoCore(wiring.Component):
         sample_rate_hz: float = DEFAULT_SAMPLE_RATE_HZ,
         pwm_frequency_hz: float = DEFAULT_PWM_FREQUENCY_HZ,
         bus: str = DEFAULT_BUS,
+        dac_internal_reference: bool = True,
+        estop_filter_cycles: int = 0,
+        pwm_active_low: int = 0,
+        watchdog_timeout_cycles: int | None = None,
+        pwm_min_deadtime_cycles: int | None = None,
+        pwm_max_duty_code: int = PWM_FULL_DUTY_CODE,
     ):
         try:
             if bus not in BUS_KINDS:
                 raise ValueError(f"bus must be one of {', '.join(BUS_KINDS)}, not {bus!r}")
             self.regmap = build_register_map(
-                n_axes, clk_hz, output, sample_rate_hz=sample_rate_hz, pwm_frequency_hz=pwm_frequency_hz
+                n_axes,
+                clk_hz,
+                output,
+                sample_rate_hz=sample_rate_hz,
+                pwm_frequency_hz=pwm_frequency_hz,
+                dac_internal_reference=dac_internal_reference,
+                watchdog_timeout_cycles=watchdog_timeout_cycles,
+                pwm_min_deadtime_cycles=pwm_min_deadtime_cycles,
+                pwm_max_duty_code=pwm_max_duty_code,
             )
+            if self.regmap.has_dac:
+                check_timing(dac_timing(clk_hz))
         except ValueError:
             self._MustUse__silence = True  # a rejected constructor call is not an unused design
             raise
+        if (
+            isinstance(estop_filter_cycles, bool)
+            or not isinstance(estop_filter_cycles, int)
+            or not 0 <= estop_filter_cycles <= 0xFFFF
+        ):
+            self._MustUse__silence = True
+            raise ValueError(
+                f"estop_filter_cycles must be an integer in 0..65535, not {estop_filter_cycles!r}"
+            )
+        if (
+            isinstance(pwm_active_low, bool)
+            or not isinstance(pwm_active_low, int)
+            or not 0 <= pwm_active_low < (1 << n_axes)
+        ):
+            self._MustUse__silence = True
+            raise ValueError(
+                f"pwm_active_low must be a bit mask in 0..{(1 << n_axes) - 1}, not {pwm_active_low!r}"
+            )
+        self.dac_internal_reference = dac_internal_reference
+        self.estop_filter_cycles = estop_filter_cycles
+        self.pwm_active_low = pwm_active_low
         self.n_axes = n_axes
         self.bus_kind = bus
         self.n_dacs = -(-n_axes // DAC_CHANNELS) if self.regmap.has_dac else 0
@@ -116,8 +168,12 @@ class ServoCore(wiring.Component):
                 "dac_ldac_n": Out(self.n_dacs, init=(1 << self.n_dacs) - 1),
             }
         if self.regmap.has_pwm:
-            members |= {"pwm_h": Out(n_axes), "pwm_l": Out(n_axes), "pwm_dir": Out(n_axes)}
-        members |= {"drive_enable": Out(1), "irq": Out(1)}
+            members |= {
+                "pwm_h": Out(n_axes, init=pwm_active_low),
+                "pwm_l": Out(n_axes, init=pwm_active_low),
+                "pwm_dir": Out(n_axes),
+            }
+        members |= {"drive_enable_n": Out(1, init=1), "irq": Out(1)}
         super().__init__(members)
 
     def _field(self, value, register, name):
@@ -144,11 +200,14 @@ class ServoCore(wiring.Component):
         # lookahead: the apply-point compares come from flip-flops (UP5K Fmax), same behaviour
         m.submodules.command = cmd = CommandPath(n, lookahead=True)
         m.submodules.safety = saf = SafetyMonitor(
-            lookahead=True, watchdog_strobes_init=rm.definition("WATCHDOG_STROBES").reset
+            lookahead=True,
+            watchdog_strobes_init=rm.definition("WATCHDOG_STROBES").reset,
+            watchdog_timeout_cycles=rm.definition("WATCHDOG_TIMEOUT_CYCLES").reset,
+            estop_filter_cycles=self.estop_filter_cycles,
         )
         decs = []
         for i in range(n):
-            dec = QuadratureDecoder()
+            dec = QuadratureDecoder(error_count_width=ENC_ERROR_COUNT_BITS)
             m.submodules[f"quadrature{i}"] = dec
             decs.append(dec)
 
@@ -158,6 +217,11 @@ class ServoCore(wiring.Component):
         clear_faults = self._field(trig, "TRIGGER", "clear_faults")
         clear_enc = self._field(trig, "TRIGGER", "clear_enc_errors")
         index_arm = self._field(trig, "TRIGGER", "index_arm")
+        # the watchdog registers become read-only until reset
+        wd_locked = Signal()
+        with m.If(self._field(trig, "TRIGGER", "lock_watchdog")):
+            m.d.sync += wd_locked.eq(1)
+        m.d.comb += bank.lock.eq(wd_locked)
 
         m.d.comb += [
             tb.period_cycles.eq(bank.sample_period_cycles),
@@ -176,6 +240,7 @@ class ServoCore(wiring.Component):
             cmd.wr_axis.eq(wr_axis),
             cmd.wr_data.eq(bank.command.as_value().word_select(wr_axis, COMMAND_BITS)),
             cmd.commit.eq(commit),
+            cmd.zero.eq(saf.safe),
             cmd.seq.eq(tb.seq),
             cmd.phase_cycles.eq(tb.phase_cycles),
             cmd.apply_delay_cycles.eq(bank.apply_delay_cycles),
@@ -192,7 +257,8 @@ class ServoCore(wiring.Component):
             saf.watchdog_strobes_next.eq(bank.watchdog_strobes_next),
             saf.estop_n.eq(self.estop_n),
             saf.clear.eq(clear_faults),
-            self.drive_enable.eq(saf.drive_enable),
+            saf.arm.eq(self._field(trig, "TRIGGER", "arm")),
+            self.drive_enable_n.eq(saf.drive_enable_n),
         ]
 
         # Snapshot: every axis on the edge that ends the strobe cycle.
@@ -248,12 +314,14 @@ class ServoCore(wiring.Component):
                     "STATUS",
                     irq_pending=tb.irq,
                     safe=saf.safe,
-                    drive_enable=saf.drive_enable,
+                    drive_enable=~saf.drive_enable_n,
                     fault_watchdog=saf.fault_watchdog,
                     fault_estop=saf.fault_estop,
                     commit_pending=cmd.commit_pending,
                     bus_error=bus_error,
                     dac_busy=dac_busy,
+                    armed=saf.armed,
+                    watchdog_locked=wd_locked,
                 )
             ),
         ]
@@ -261,13 +329,18 @@ class ServoCore(wiring.Component):
         if rm.has_dac:
             self._elaborate_dac(m, bank, cmd, saf, dac_busy)
         if rm.has_pwm:
-            m.submodules.pwm = pwm = CenterAlignedPwm(n_channels=n)
+            m.submodules.pwm = pwm = CenterAlignedPwm(
+                n_channels=n,
+                active_low=self.pwm_active_low,
+                min_deadtime_cycles=rm.config_field("pwm_min_deadtime_cycles"),
+                max_duty_code=rm.config_field("pwm_max_duty_code"),
+            )
             m.d.comb += [
                 pwm.top_cycles.eq(bank.pwm_top_cycles),
                 pwm.duty.eq(cmd.active),
                 pwm.mode.eq(self._field(bank.pwm_config, "PWM_CONFIG", "mode")),
                 pwm.deadtime_cycles.eq(self._field(bank.pwm_config, "PWM_CONFIG", "deadtime_cycles")),
-                pwm.safe.eq(saf.safe),
+                pwm.safe.eq(saf.drive_enable_n),  # rises with safe
                 self.pwm_h.eq(pwm.pwm_h),
                 self.pwm_l.eq(pwm.pwm_l),
                 self.pwm_dir.eq(pwm.dir),
@@ -277,27 +350,40 @@ class ServoCore(wiring.Component):
     def _elaborate_dac(self, m, bank, cmd, saf, dac_busy):
         # An update is owed after every apply and when the safe state begins; it starts as soon
         # as the DAC is idle, so none is lost to a transfer (or the init sequence) in progress.
+        # A re-init (TRIGGER.dac_reinit) is owed the same way and served first.
         safe_d = Signal()
         m.d.sync += safe_d.eq(saf.safe)
+        reinit_pulse = self._field(bank.trigger, "TRIGGER", "dac_reinit")
         busy = []
         for j in range(self.n_dacs):
             n_ch = min(DAC_CHANNELS, self.n_axes - j * DAC_CHANNELS)
-            dac = Ad5754Master(n_channels=n_ch)
+            dac = Ad5754Master(
+                n_channels=n_ch, clk_hz=self.regmap.clk_hz, internal_reference=self.dac_internal_reference
+            )
             m.submodules[f"dac{j}"] = dac
             owed = Signal(name=f"dac{j}_owed")
+            reinit_owed = Signal(name=f"dac{j}_reinit_owed")
             # registered start keeps the DAC's own control logic off the path from busy to start;
             # an idle DAC stays idle until started, so busy sampled one clock earlier is exact
             start = Signal(name=f"dac{j}_start")
-            m.d.sync += start.eq(0)
-            with m.If(owed & ~dac.busy & ~start):
+            reinit = Signal(name=f"dac{j}_reinit")
+            m.d.sync += [start.eq(0), reinit.eq(0)]
+            free = ~dac.busy & ~start & ~reinit
+            with m.If(reinit_owed & free):
+                m.d.sync += [reinit.eq(1), reinit_owed.eq(0)]
+            with m.Elif(owed & free):
                 m.d.sync += [start.eq(1), owed.eq(0)]
             with m.If(cmd.applied | (saf.safe & ~safe_d)):
                 m.d.sync += owed.eq(1)
+            with m.If(reinit_pulse):
+                m.d.sync += reinit_owed.eq(1)
             for k in range(n_ch):  # channel k of DAC j is axis 4j + k
                 axis = j * DAC_CHANNELS + k
-                m.d.comb += dac.codes[k].eq(Mux(saf.safe, 0, cmd.active[axis]))
+                m.d.comb += dac.codes[k].eq(cmd.active[axis])
             m.d.comb += [
+                dac.zero.eq(saf.drive_enable_n),  # drives off: every update sends 0 V
                 dac.start.eq(start),
+                dac.reinit.eq(reinit),
                 dac.sclk_div.eq(bank.dac_sclk_div),
                 self.dac_sclk[j].eq(dac.sclk),
                 self.dac_sdin[j].eq(dac.sdin),

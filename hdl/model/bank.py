@@ -52,6 +52,7 @@ class RegisterBankModel:
         "_unmapped_read",
         "_unmapped_write",
         "_ro_write",
+        "locked",
     )
 
     def __init__(self, regmap: RegisterMap, core_values: CoreValues):
@@ -61,6 +62,7 @@ class RegisterBankModel:
         self.words = {p.address: p.register.reset for p in regmap.registers if p.register.access is Access.RW}
         self.axis_snapshots = [(0,) * len(SNAPSHOT_INDEX) for _ in range(regmap.n_axes)]
         self.bus_error = 0
+        self.locked = 0  # TRIGGER.lock_watchdog pulsed: lockable registers are read-only
         errors = regmap.definition("BUS_ERROR")
         self._unmapped_read = errors.field("unmapped_read").mask
         self._unmapped_write = errors.field("unmapped_write").mask
@@ -130,6 +132,9 @@ class RegisterBankModel:
         reg = placed.register
         width_mask = (1 << reg.width) - 1
         access = reg.access
+        if access is Access.RW and reg.lockable and self.locked:
+            self.bus_error |= self._ro_write
+            return None
         if access is Access.RW:
             a = placed.address
             self.words[a] = ((self.words[a] & ~wmask) | (value & wmask)) & width_mask

@@ -79,6 +79,20 @@ class CommandPathModel:
             return now + delay - phase
         return NEVER
 
+    def zero(self, now: int) -> None:
+        """``zero`` (the safe state) in cycle ``now``: ``active`` is 0 from ``now + 1`` (a set
+        applied in ``now`` is dropped)."""
+        if not any(self.active):
+            return
+        if self.before_apply is not None:
+            self.before_apply(now + 1)
+        zeros = self.active = (0,) * self.n_axes
+        log = self.active_changes
+        if log and log[-1][0] == now + 1:
+            log.pop()
+        if not log or log[-1][1] != zeros:
+            log.append((now + 1, zeros))
+
     def step(self, now: int, phase_cycles: int, seq: int, commit: int) -> None:
         """The registers of cycle ``now + 1`` from the timebase's ``phase_cycles`` and ``seq``
         and the ``commit`` pulse of cycle ``now``."""

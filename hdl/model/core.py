@@ -26,6 +26,7 @@ from deltaservo.hdl.regmap import (
     DEFAULT_CLK_HZ,
     DEFAULT_PWM_FREQUENCY_HZ,
     DEFAULT_SAMPLE_RATE_HZ,
+    PWM_FULL_DUTY_CODE,
     WRITE_EFFECT_CYCLES,
     build_register_map,
 )
@@ -63,9 +64,23 @@ class ServoCoreModel:
         *,
         sample_rate_hz: float = DEFAULT_SAMPLE_RATE_HZ,
         pwm_frequency_hz: float = DEFAULT_PWM_FREQUENCY_HZ,
+        dac_internal_reference: bool = True,
+        estop_filter_cycles: int = 0,
+        pwm_active_low: int = 0,
+        watchdog_timeout_cycles: int | None = None,
+        pwm_min_deadtime_cycles: int | None = None,
+        pwm_max_duty_code: int = PWM_FULL_DUTY_CODE,
     ):
         rm = build_register_map(
-            n_axes, clk_hz, output, sample_rate_hz=sample_rate_hz, pwm_frequency_hz=pwm_frequency_hz
+            n_axes,
+            clk_hz,
+            output,
+            sample_rate_hz=sample_rate_hz,
+            pwm_frequency_hz=pwm_frequency_hz,
+            dac_internal_reference=dac_internal_reference,
+            watchdog_timeout_cycles=watchdog_timeout_cycles,
+            pwm_min_deadtime_cycles=pwm_min_deadtime_cycles,
+            pwm_max_duty_code=pwm_max_duty_code,
         )
         self.regmap = rm
         self.n_axes = n_axes
@@ -78,6 +93,9 @@ class ServoCoreModel:
         self._commit = trigger.field("commit").mask
         self._clear_faults = trigger.field("clear_faults").mask
         self._clear_enc_errors = trigger.field("clear_enc_errors").mask
+        self._arm = trigger.field("arm").mask
+        self._lock = trigger.field("lock_watchdog").mask
+        self._dac_reinit = trigger.field("dac_reinit").mask if rm.has_dac else 0
         self._index_arm_lsb = trigger.field("index_arm").lsb
         self._enable_mask = rm.definition("CONTROL").field("enable").mask
         self._status_lsb = {f.name: f.lsb for f in rm.definition("STATUS").fields}
@@ -87,13 +105,23 @@ class ServoCoreModel:
         enable = reset("CONTROL") & self._enable_mask
         self.timebase = tb = TimebaseModel(enable, reset("SAMPLE_PERIOD_CYCLES"))
         self.command = cmd = CommandPathModel(n_axes, reset("APPLY_DELAY_CYCLES"), before_apply=None)
-        self.safety = saf = SafetyMonitorModel(reset("WATCHDOG_STROBES"))
+        self.safety = saf = SafetyMonitorModel(
+            reset("WATCHDOG_STROBES"), reset("WATCHDOG_TIMEOUT_CYCLES"), estop_filter_cycles
+        )
         self.decoders = [QuadratureDecoderModel(reset("FILTER_CYCLES")) for _ in range(n_axes)]
         self.n_dacs = -(-n_axes // DAC_CHANNELS) if rm.has_dac else 0
-        self.dac = DacModel(self.n_dacs, n_axes, reset("DAC_SCLK_DIV"))
+        self.dac = DacModel(self.n_dacs, n_axes, reset("DAC_SCLK_DIV"), clk_hz, dac_internal_reference)
         config_fields = {f.name: f for f in rm.definition("PWM_CONFIG").fields} if rm.has_pwm else {}
         self.pwm = PwmModel(
-            rm.has_pwm, n_axes, cmd, reset("PWM_TOP_CYCLES"), reset("PWM_CONFIG"), config_fields
+            rm.has_pwm,
+            n_axes,
+            cmd,
+            reset("PWM_TOP_CYCLES"),
+            reset("PWM_CONFIG"),
+            config_fields,
+            pwm_active_low,
+            min_deadtime_cycles=rm.config_field("pwm_min_deadtime_cycles"),
+            max_duty_code=rm.config_field("pwm_max_duty_code") or PWM_FULL_DUTY_CODE,
         )
         cmd.before_apply = self.pwm.advance  # the PWM samples the outgoing set up to the apply
         self.seq_snapshot = 0  # ServoCore's SEQ register, latched on the strobe
@@ -231,17 +259,19 @@ class ServoCoreModel:
         return self.pwm.pins(end, self.drive_enable_changes)
 
     def _status(self):
-        safe = self.safety.safe()
+        safe = self.safety.safe(self.now)
         tb, saf = self.timebase, self.safety
         bits = {
             "irq_pending": tb.irq,
             "safe": safe,
-            "drive_enable": 1 - safe,
+            "drive_enable": saf.drive_on,
             "fault_watchdog": saf.fault_watchdog,
             "fault_estop": saf.fault_estop,
             "commit_pending": self.command.commit_pending,
             "bus_error": int(self.bank.bus_error != 0),
             "dac_busy": int(self.dac.busy(self.now)),
+            "armed": saf.armed,
+            "watchdog_locked": self.bank.locked,
         }
         lsb = self._status_lsb
         word = 0
@@ -312,12 +342,10 @@ class ServoCoreModel:
         if trigger_cycle == now or self._pending_limits:
             return now
         tb = self.timebase
-        nxt = min(
-            tb.next_event(now),
-            self.command.next_event(now, tb),
-            self.safety.next_event(now),
-            self.dac.next_event(now),
-        )
+        saf, cmd = self.safety, self.command
+        if any(cmd.active) and saf.safe(now):
+            return now  # the safe state zeroes the active set
+        nxt = min(tb.next_event(now), cmd.next_event(now, tb), saf.next_event(now), self.dac.next_event(now))
         if now < trigger_cycle < nxt:
             nxt = trigger_cycle
         return nxt
@@ -329,7 +357,7 @@ class ServoCoreModel:
         self.now = cycle
         if cycle >= self.safety.next_estop_cycle:
             self.safety.sync_estop(cycle)
-            self.safety.log_drive_enable(cycle)
+        self.safety.log_drive_enable(cycle)  # the e-stop or the clock watchdog may drop the drive
 
     def _step(self):
         """Registers of cycle now + 1 from those of cycle now (every core but the lazy ones)."""
@@ -344,20 +372,25 @@ class ServoCoreModel:
         if trigger:
             self._pulse_decoders(now, trigger)
         tb.step(now, strobe, trigger & self._irq_ack)
+        saf = self.safety
         active = cmd.active
         cmd.step(now, phase, seq, trigger & self._commit)
-        safe, safe_rise = self.safety.step(strobe, applied, seq, trigger & self._clear_faults)
-        self.dac.step(now, safe, applied or safe_rise, active)
+        drive_off = not saf.drive_on or saf.safe(now)
+        safe, safe_rise = saf.step(now, strobe, applied, seq, trigger & self._clear_faults)
+        if safe:
+            cmd.zero(now)
+        if trigger & self._lock:
+            bank.locked = 1
+        self.dac.step(now, drive_off, applied or safe_rise, active, trigger & self._dac_reinit)
         self.now = now = now + 1
         if self._pending_limits:
             for cycle, core, attribute, value in self._pending_limits:
                 if cycle <= now:
                     setattr(core, attribute, value)
             self._pending_limits = [p for p in self._pending_limits if p[0] > now]
-        saf = self.safety
         if now >= saf.next_estop_cycle:
             saf.sync_estop(now)
-        saf.log_drive_enable(now)
+        saf.step_drive(now, trigger & self._arm, applied)
 
     def _latch_snapshots(self, now, seq):
         """The strobe's edge: every axis' decoder outputs of cycle ``now`` into its registers."""

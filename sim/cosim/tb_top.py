@@ -293,7 +293,10 @@ module {TB_NAME} (""",
   wire rst = raw_cycle < {RESET_CYCLES};
   // FPGA cycle numbering of the time base: 0 = first cycle after reset
   wire [63:0] cycle = raw_cycle - {RESET_CYCLES};
-  wire [{n_axes - 1}:0] enc_a, enc_b;""",
+  wire [{n_axes - 1}:0] enc_a, enc_b;
+  // the core's drive enable pin is active low; the harness reads the enable level
+  wire drive_enable_n;
+  assign drive_enable = ~drive_enable_n;""",
     ]
     if has_dac:
         body.append(f"""  wire [{n_dacs - 1}:0] dac_sclk, dac_sdin, dac_sync_n, dac_ldac_n;
@@ -317,7 +320,7 @@ module {TB_NAME} (""",
         ".enc_b(enc_b)",
         ".enc_index(enc_index_in)",
         ".estop_n(estop_n)",
-        ".drive_enable(drive_enable)",
+        ".drive_enable_n(drive_enable_n)",
         ".irq(irq)",
     ]
     if has_dac:
