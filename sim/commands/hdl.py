@@ -7,7 +7,7 @@ import argparse
 __all__ = ["HELP", "add_arguments", "run"]
 
 HELP = ("FPGA core: generate Verilog + register map (generate), print an export (regmap), "
-        "synthesis figures (report)")
+        "synthesis figures (report), formal proofs (prove), board bitstreams (build)")
 
 _DEVICES = ("ice40-up5k", "ice40-hx8k", "ecp5-25k")
 _FORMATS = ("markdown", "c", "json")
@@ -39,6 +39,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     rep.add_argument("--seeds", type=int, default=1,
                      help="place and route with seeds SEED .. SEED + N - 1 and print the Fmax spread (default 1)")
     rep.add_argument("--keep", help="keep the synthesis files in this folder")
+    from deltaservo.sim.commands import hdl_build, hdl_prove
+
+    hdl_prove.add_arguments(sub.add_parser("prove", help="prove the cores' properties by k-induction (SymbiYosys)"))
+    hdl_build.add_arguments(sub.add_parser("build", help="bitstream, pin map and timing report for a board"))
 
 
 def _params(args) -> dict:
@@ -82,6 +86,10 @@ def run(args) -> int:
     from deltaservo.common import StagedOutput, check_output_folder, write_text_atomic
     from deltaservo.hdl import generate as gen
 
+    if args.hdl_command in ("prove", "build"):  # their own modules (sim/commands/hdl_*.py)
+        from deltaservo.sim.commands import hdl_build, hdl_prove
+
+        return {"prove": hdl_prove, "build": hdl_build}[args.hdl_command].run(args)
     _validate(args)
     if args.hdl_command == "generate":
         check_output_folder(args.out)
