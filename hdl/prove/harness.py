@@ -10,6 +10,8 @@ own logic overrides it, which is how a deliberately broken core is made without 
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 from amaranth import Elaboratable, Module, ResetSignal, Signal
 from amaranth.hdl import Assume
 
@@ -22,7 +24,7 @@ class UnknownBug(ValueError):
 
 def inner(module: Module, name: str) -> Signal:
     """The signal called ``name`` that ``module`` (an elaborated core) drives."""
-    found = [s for s in module._driving if s.name == name]  # noqa: SLF001 (no public walk in 0.5)
+    found = [s for s in module._driving if s.name == name]  # no public walk in 0.5
     if len(found) != 1:
         raise KeyError(f"{len(found)} signals named {name!r} driven by the core")
     return found[0]
@@ -44,7 +46,7 @@ class ProofHarness(Elaboratable):
     Subclasses set ``BUGS`` (name -> what the mutation breaks) and implement ``build(m, bug)``.
     """
 
-    BUGS: dict[str, str] = {}
+    BUGS: ClassVar[dict[str, str]] = {}
 
     def __init__(self, bug: str | None = None):
         if bug is not None and bug not in self.BUGS:

@@ -7,6 +7,8 @@ Every input is free (any firmware, any pin), except that ``watchdog_strobes_next
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 from amaranth import Module, Mux, Signal
 from amaranth.hdl import Assert, Assume
 
@@ -30,7 +32,7 @@ class SafetyHarness(ProofHarness):
       ``faults_stay_until_cleared``.
     """
 
-    BUGS = {
+    BUGS: ClassVar[dict[str, str]] = {
         "drive_without_arm": "an applied set turns the drive on whether armed or not",
         "drive_lags_estop": "the drive pin waits for the e-stop fault flag (one clock late)",
         "drive_held_on_strobe_trip": "the drive pin holds while the strobe watchdog's cause is high",
@@ -41,9 +43,15 @@ class SafetyHarness(ProofHarness):
         "clear_ignores_cause": "clear_faults clears the e-stop fault while the pin is still low",
     }
 
-    CHECKS = ("drive_needs_arm_and_commit", "drive_off_with_safe", "drive_off_after_strobe_trip",
-              "estop_to_safe", "estop_short_pulse_ignored", "clock_watchdog_trips",
-              "faults_stay_until_cleared")
+    CHECKS = (
+        "drive_needs_arm_and_commit",
+        "drive_off_with_safe",
+        "drive_off_after_strobe_trip",
+        "estop_to_safe",
+        "estop_short_pulse_ignored",
+        "clock_watchdog_trips",
+        "faults_stay_until_cleared",
+    )
 
     def __init__(self, check: str, bug: str | None = None, *, estop_filter_cycles: int = 0):
         super().__init__(bug)
@@ -56,8 +64,12 @@ class SafetyHarness(ProofHarness):
     def build(self, m: Module, bug: str | None) -> None:
         t_cycles = PROOF_TIMEOUT_CYCLES
         n_filter = self.estop_filter_cycles
-        saf = SafetyMonitor(lookahead=True, watchdog_strobes_init=DEFAULT_WATCHDOG_STROBES,
-                            watchdog_timeout_cycles=t_cycles, estop_filter_cycles=n_filter)
+        saf = SafetyMonitor(
+            lookahead=True,
+            watchdog_strobes_init=DEFAULT_WATCHDOG_STROBES,
+            watchdog_timeout_cycles=t_cycles,
+            estop_filter_cycles=n_filter,
+        )
         cm = self.core(m, "safety", saf)
 
         # free inputs; the strobe-count register and its lookahead as the bank keeps them
@@ -69,7 +81,7 @@ class SafetyHarness(ProofHarness):
         self.inputs += [*ins.values(), wd_next]
         m.d.comb += [getattr(saf, k).eq(v) for k, v in ins.items()]
         m.d.comb += [saf.watchdog_strobes.eq(wd), saf.watchdog_strobes_next.eq(wd_next)]
-        applied, estop_n, clear, arm = ins["applied"], ins["estop_n"], ins["clear"], ins["arm"]
+        applied, clear = ins["applied"], ins["clear"]
         den = saf.drive_enable_n
 
         # clocks since reset or the last applied set, saturating at T: the clock watchdog's
@@ -98,10 +110,10 @@ class SafetyHarness(ProofHarness):
             cm.d.sync += [s2.eq(inner(cm, "estop_s1")), inner(cm, "estop_n_sync").eq(s2)]
         elif bug == "filter_one_short":
             cm.d.sync += inner(cm, "estop_cause").eq(
-                ~inner(cm, "estop_s1") & (inner(cm, "run") >= n_filter - 2))
+                ~inner(cm, "estop_s1") & (inner(cm, "run") >= n_filter - 2)
+            )
         elif bug == "filter_one_long":
-            cm.d.sync += inner(cm, "estop_cause").eq(
-                ~inner(cm, "estop_s1") & (inner(cm, "run") >= n_filter))
+            cm.d.sync += inner(cm, "estop_cause").eq(~inner(cm, "estop_s1") & (inner(cm, "run") >= n_filter))
         elif bug == "strobe_feeds_clock_watchdog":
             with cm.If(ins["strobe"]):
                 cm.d.sync += [lfsr.eq(_LFSR_SEED), tmo_cause.eq(0)]
@@ -119,8 +131,10 @@ class SafetyHarness(ProofHarness):
         # a later cycle, again with no safe cycle after it
         armed_ref = Signal(name="armed_ref")
         applied_ref = Signal(name="applied_ref")
-        m.d.sync += [armed_ref.eq(ins["arm"] | (armed_ref & ~saf.safe)),
-                     applied_ref.eq((ins["applied"] & armed_ref) | (applied_ref & ~saf.safe))]
+        m.d.sync += [
+            armed_ref.eq(ins["arm"] | (armed_ref & ~saf.safe)),
+            applied_ref.eq((ins["applied"] & armed_ref) | (applied_ref & ~saf.safe)),
+        ]
         m.d.comb += [Assert(~saf.armed | armed_ref), Assert(saf.drive_enable_n | applied_ref)]
 
     @staticmethod
