@@ -14,9 +14,11 @@ from pathlib import Path
 
 from amaranth.back import rtlil
 
+from deltaservo.hdl.prove.bus import BusHarness
 from deltaservo.hdl.prove.decoder import DecoderHarness
 from deltaservo.hdl.prove.runner import ProofResult, ProofToolMissing, find_tools, run_sby
 from deltaservo.hdl.prove.safety import SafetyHarness
+from deltaservo.hdl.prove.timing import CommandHarness, TimebaseHarness
 
 __all__ = [
     "Proof",
@@ -134,6 +136,46 @@ PROOFS: tuple[Proof, ...] = (
         lambda bug: DecoderHarness("filter_holds_short_pulses", bug),
         "filter_one_short",
         12,
+    ),
+    Proof(
+        "strobe_every_period",
+        "The strobe comes in the first cycle enable is 1, then exactly every period_cycles clocks "
+        "while it stays 1 (any constant period of 2..8), never while it is 0.",
+        TimebaseHarness,
+        "period_plus_one",
+        10,
+    ),
+    Proof(
+        "command_atomic",
+        "Every axis's active command changes on the same clock edge: to the whole set of the last "
+        "commit (in the cycle applied is high) or to 0 (the cycle after zero), never otherwise.",
+        lambda bug: CommandHarness("atomic", bug),
+        "axis0_early",
+        10,
+    ),
+    Proof(
+        "command_needs_commit",
+        "No command set is applied without a commit since the last apply edge.",
+        lambda bug: CommandHarness("needs_commit", bug),
+        "apply_on_strobe",
+        10,
+    ),
+    Proof(
+        "bus_rw_only_by_own_write",
+        "A RW register changes only by a write to its own address (the written bytes, 2 clocks after "
+        "the request; a locked one never), and a write to a read-only or locked register sets "
+        "BUS_ERROR.ro_write.",
+        lambda bug: BusHarness("rw_only_by_own_write", bug),
+        "status_write_hits_control",
+        4,
+    ),
+    Proof(
+        "bus_answers",
+        "Every Wishbone request is acknowledged exactly 2 clocks later, and an unmapped read returns "
+        "0xDEADBEEF and sets BUS_ERROR.unmapped_read.",
+        lambda bug: BusHarness("answers", bug),
+        "unmapped_reads_zero",
+        4,
     ),
 )
 
