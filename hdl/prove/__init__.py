@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from amaranth.back import rtlil
 
@@ -184,7 +185,7 @@ def proof_names() -> list[str]:
     return [p.name for p in PROOFS]
 
 
-def rtlil_of(harness) -> str:
+def rtlil_of(harness: Any) -> str:
     """RTLIL of a harness, its free inputs as top-level ports."""
     return rtlil.convert(harness, ports=harness.inputs, emit_src=False)
 

@@ -10,7 +10,7 @@ own logic overrides it, which is how a deliberately broken core is made without 
 
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from amaranth import Elaboratable, Module, ResetSignal, Signal
 from amaranth.hdl import Assume
@@ -30,7 +30,7 @@ def inner(module: Module, name: str) -> Signal:
     return found[0]
 
 
-def past(m: Module, value, cycles: int = 1, init: int = 0):
+def past(m: Module, value: Any, cycles: int = 1, init: int = 0) -> Any:
     """``value`` as it was ``cycles`` clocks ago (``init`` before that)."""
     for k in range(cycles):
         q = Signal(len(value), init=init, name=f"past{k}")
@@ -63,7 +63,7 @@ class ProofHarness(Elaboratable):
         raise NotImplementedError
 
     @staticmethod
-    def core(m: Module, name: str, component) -> Module:
+    def core(m: Module, name: str, component: Any) -> Module:
         """Elaborate the real ``component`` as submodule ``name``; return its Module."""
         component._MustUse__silence = True  # elaborated here, not through Fragment.get
         cm = component.elaborate(None)

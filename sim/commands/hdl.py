@@ -41,7 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     rep.add_argument("--keep", help="keep the synthesis files in this folder")
     from deltaservo.sim.commands import hdl_build, hdl_prove
 
-    hdl_prove.add_arguments(sub.add_parser("prove", help="prove the cores' properties by k-induction (SymbiYosys)"))
+    hdl_prove.add_arguments(sub.add_parser("prove", help="prove the cores' properties (k-induction, SymbiYosys)"))
     hdl_build.add_arguments(sub.add_parser("build", help="bitstream, pin map and timing report for a board"))
 
 

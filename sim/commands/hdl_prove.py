@@ -15,12 +15,23 @@ __all__ = ["add_arguments", "run"]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--property", action="append", metavar="NAME",
-                   help="prove only this property (repeatable; default: all, see docs/proofs.md)")
-    p.add_argument("--mutants", action="store_true",
-                   help="also run each property on its deliberately broken core (must fail)")
-    p.add_argument("-o", "--out", default="prove-out",
-                   help="folder for proofs.md and the counterexample VCDs (default prove-out)")
+    p.add_argument(
+        "--property",
+        action="append",
+        metavar="NAME",
+        help="prove only this property (repeatable; default: all, see docs/proofs.md)",
+    )
+    p.add_argument(
+        "--mutants",
+        action="store_true",
+        help="also run each property on its deliberately broken core (must fail)",
+    )
+    p.add_argument(
+        "-o",
+        "--out",
+        default="prove-out",
+        help="folder for proofs.md and the counterexample VCDs (default prove-out)",
+    )
 
 
 def _selected(names):
@@ -80,6 +91,8 @@ def run(args) -> int:
     for name, _ in traces:
         print(f"counterexample: {Path(args.out) / (name + '.vcd')}")
     n_runs = len(rows)
-    print(f"{'all' if all_ok else 'NOT all'} {n_runs} runs as expected"
-          + ("" if all_ok else ": see the rows marked 'expected'"))
+    print(
+        f"{'all' if all_ok else 'NOT all'} {n_runs} runs as expected"
+        + ("" if all_ok else ": see the rows marked 'expected'")
+    )
     return 0 if all_ok else 1

@@ -1,0 +1,95 @@
+"""``deltaservo hdl build --board``: PLL settings, the pin plan and the refusals (fast). The
+bitstreams themselves come from bench/bench_boards.py (minutes of place and route)."""
+
+from fractions import Fraction
+
+import pytest
+from amaranth.lib import wiring
+from amaranth.lib.wiring import In, Out
+
+from deltaservo.hdl.boards.boards import BOARDS
+from deltaservo.hdl.boards.pll import PllError, ecp5_pll, ice40_pll
+from deltaservo.hdl.boards.top import ROW_PINS, PinsExhausted, pin_plan
+from deltaservo.sim import cli
+
+
+def test_ice40_pll_makes_the_clock_exactly_within_the_vco_and_pfd_ranges():
+    for f_out in (36_000_000, 42_000_000, 48_000_000):
+        p = ice40_pll(12_000_000, f_out)
+        pfd = Fraction(12_000_000, p.divr + 1)
+        vco = pfd * (p.divf + 1)
+        assert vco / (1 << p.divq) == f_out
+        assert 10e6 <= pfd <= 133e6 and 533e6 <= vco <= 1066e6
+    # icepll -i 12 -o 36 (yowasp-icepll 0.11) prints DIVR 0, DIVF 47, DIVQ 4, FILTER_RANGE 1
+    p = ice40_pll(12_000_000, 36_000_000)
+    assert (p.divr, p.divf, p.divq, p.filter_range) == (0, 47, 4, 1)
+
+
+def test_ecp5_pll_matches_ecppll_for_100_mhz_from_25():
+    p = ecp5_pll(25_000_000, 100_000_000)
+    # ecppll -i 25 -o 100: refclk divisor 1, feedback divisor 4, clkout0 divisor 6, VCO 600 MHz
+    assert (p.clki_div, p.clkfb_div, p.clkop_div) == (1, 4, 6)
+
+
+def test_a_clock_the_pll_cannot_make_names_the_option_and_the_nearest():
+    with pytest.raises(PllError, match=r"--clk-mhz 41 MHz .*nearest: 40\.5, 41\.25, 42 MHz"):
+        ice40_pll(12_000_000, 41_000_000)
+
+
+class _Core(wiring.Component):
+    """The ports of ServoCore(bus="spi") for n axes and one DAC, PWM optional (no logic)."""
+
+    def __init__(self, n, pwm):
+        members = {
+            "spi_sclk": In(1),
+            "spi_mosi": In(1),
+            "spi_cs_n": In(1),
+            "spi_miso": Out(1),
+            "enc_a": In(n),
+            "enc_b": In(n),
+            "enc_index": In(n),
+            "estop_n": In(1),
+            "dac_sclk": Out(1),
+            "dac_sdin": Out(1),
+            "dac_sync_n": Out(1),
+            "dac_ldac_n": Out(1),
+        }
+        if pwm:
+            members |= {"pwm_h": Out(n), "pwm_l": Out(n), "pwm_dir": Out(n)}
+        members |= {"drive_enable_n": Out(1), "irq": Out(1)}
+        super().__init__(members)
+        self._MustUse__silence = True
+
+
+@pytest.mark.parametrize("name,pwm", [("icebreaker", False), ("ulx3s-25f", True)])
+def test_pin_plan_places_every_port_bit_once_on_distinct_pins_in_row_groups(name, pwm):
+    core = _Core(3, pwm)
+    plan = pin_plan(BOARDS[name], core)
+    expected = sum(len(v) for _, _, v in core.signature.flatten(core))
+    assert len(plan) == expected == len({u.port for u in plan}) == len({u.package_pin for u in plan})
+    index = {u.port: [p[0] for p in BOARDS[name].pins].index(u.label) for u in plan}
+    for first in ("spi_sclk", "estop_n", "dac_sclk[0]", "enc_a[0]", "enc_a[1]", "enc_a[2]"):
+        assert index[first] % ROW_PINS == 0, first
+    assert index["enc_b[1]"] == index["enc_a[1]"] + 1  # one encoder's pins side by side
+
+
+def test_icebreaker_cannot_fit_three_axes_with_pwm():
+    with pytest.raises(PinsExhausted, match="29 pins in 9 rows of 4, icebreaker has 6 rows"):
+        pin_plan(BOARDS["icebreaker"], _Core(3, True))
+
+
+@pytest.mark.parametrize(
+    "argv,names",
+    [
+        (["--board", "de10"], "--board"),
+        (["--board", "icebreaker", "--clk-mhz", "41"], "--clk-mhz"),
+        (["--board", "ulx3s-25f", "--axes", "9"], "--axes"),
+        (["--board", "ulx3s-25f", "--output", "both!"], "--output"),
+    ],
+)
+def test_bad_build_options_are_one_line_and_write_nothing(capsys, tmp_path, argv, names):
+    out = tmp_path / "board"
+    rc = cli.main(["hdl", "build", *argv, "-o", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and names in err
+    assert not out.exists()
