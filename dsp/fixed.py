@@ -1,5 +1,8 @@
 """Q-format fixed point on plain Python ints: formats, exact arithmetic with one explicit cast,
-IQmath-named helpers, per-site range instrumentation and coefficient quantization.
+IQmath-named helpers, per-site range instrumentation and coefficient quantization. The format
+type and the narrowing step live in :mod:`deltaservo.dsp.qformat`, the instrumentation in
+:mod:`deltaservo.dsp.instrument`; both are re-exported here, the one import the rest of the
+project uses.
 
 Naming convention (the project's, the same as ``hdl/formats.py`` and apytypes' ``int_bits``)
     ``SQ(i, f)``: signed two's complement, ``i`` integer bits **including the sign bit**, ``f``
@@ -25,12 +28,11 @@ Two ways to compute (speeds in docs/fixed-point.md, measured by bench/bench_fixe
 
 from __future__ import annotations
 
-import enum
 import math
 import typing
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
-from typing import IO, TYPE_CHECKING
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from deltaservo.common.numbers import is_int
 
@@ -77,198 +79,54 @@ __all__ = [
     "quantize_coefficient",
 ]
 
-
-class FixedPointError(ValueError):
-    """A bad format, mode, operand or coefficient; the message is one line naming the value."""
-
-
-class Rounding(enum.Enum):
-    """How bits below the result's LSB are dropped."""
-
-    #: toward -inf: arithmetic shift right (C28x ``_IQmpy``, CMSIS ``>> 15``, MATLAB Floor)
-    FLOOR = "floor"
-    #: toward zero: C integer division / float-to-int cast (``_IQ()`` macro, MATLAB Fix)
-    TOWARD_ZERO = "toward_zero"
-    #: to nearest, ties toward +inf: add half an LSB then floor (``_IQrmpy``, MATLAB Nearest)
-    HALF_UP = "half_up"
-    #: to nearest, ties to even (MATLAB Convergent, IEEE default)
-    CONVERGENT = "convergent"
-
-
-class Overflow(enum.Enum):
-    """What happens to a value outside the result format's range."""
-
-    #: keep the low word bits (two's complement modulo 2**word_bits): C integer behaviour
-    WRAP = "wrap"
-    #: clamp to the nearest of min_raw / max_raw (C28x OVM, ``_IQsat``, ``__SSAT``)
-    SATURATE = "saturate"
-
-
-FLOOR = Rounding.FLOOR
-TOWARD_ZERO = Rounding.TOWARD_ZERO
-HALF_UP = Rounding.HALF_UP
-CONVERGENT = Rounding.CONVERGENT
-WRAP = Overflow.WRAP
-SATURATE = Overflow.SATURATE
-
+from deltaservo.dsp.instrument import Instrument, Probe, RangeRow, range_report, range_rows
+from deltaservo.dsp.qformat import (
+    CONVERGENT,
+    FLOOR,
+    HALF_UP,
+    SATURATE,
+    SQ,
+    TOWARD_ZERO,
+    UQ,
+    WRAP,
+    FixedPointError,
+    Overflow,
+    QFormat,
+    Rounding,
+    _narrow,
+    _round_shift,
+)
 
 _is_int = is_int
 
 
-@dataclass(frozen=True, slots=True)
-class QFormat:
-    """A fixed-point format: sign, integer bits (including the sign bit when signed), fraction bits.
-
-    Derived (read-only) attributes: ``word_bits`` (= int_bits + frac_bits, >= 1), ``min_raw``,
-    ``max_raw`` (inclusive raw range), ``lsb`` (real value of one raw step, 2**-frac_bits, float),
-    ``name`` ("SQ1.15", "UQ0.16", "SQ-2.18").
-    """
-
-    signed: bool
-    int_bits: int
-    frac_bits: int
-    word_bits: int = field(init=False, compare=False, repr=False)
-    min_raw: int = field(init=False, compare=False, repr=False)
-    max_raw: int = field(init=False, compare=False, repr=False)
-    lsb: float = field(init=False, compare=False, repr=False)
-    name: str = field(init=False, compare=False, repr=False)
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.signed, bool):
-            raise FixedPointError(f"signed must be a bool, not {self.signed!r}")
-        for label, v in (("int_bits", self.int_bits), ("frac_bits", self.frac_bits)):
-            if not _is_int(v):
-                raise FixedPointError(f"{label} must be an int, not {v!r}")
-        w = self.int_bits + self.frac_bits
-        if w < 1:
-            raise FixedPointError(
-                f"word_bits = int_bits + frac_bits must be >= 1, not {w} "
-                f"(int_bits={self.int_bits}, frac_bits={self.frac_bits})")
-        setattr_ = object.__setattr__
-        setattr_(self, "word_bits", w)
-        if self.signed:
-            setattr_(self, "min_raw", -(1 << (w - 1)))
-            setattr_(self, "max_raw", (1 << (w - 1)) - 1)
-        else:
-            setattr_(self, "min_raw", 0)
-            setattr_(self, "max_raw", (1 << w) - 1)
-        setattr_(self, "lsb", math.ldexp(1.0, -self.frac_bits))
-        setattr_(self, "name", f"{'SQ' if self.signed else 'UQ'}{self.int_bits}.{self.frac_bits}")
-
-    def __repr__(self) -> str:
-        return f"{'SQ' if self.signed else 'UQ'}({self.int_bits}, {self.frac_bits})"
-
-    def __str__(self) -> str:
-        return self.name
-
-    @property
-    def min_value(self) -> float:
-        """Most negative representable real value."""
-        return math.ldexp(self.min_raw, -self.frac_bits)
-
-    @property
-    def max_value(self) -> float:
-        """Most positive representable real value."""
-        return math.ldexp(self.max_raw, -self.frac_bits)
-
-    def contains(self, raw: int) -> bool:
-        """True when ``raw`` is within ``min_raw .. max_raw``."""
-        return self.min_raw <= raw <= self.max_raw
-
-    def quantize(self, x: float, rounding: Rounding = FLOOR, overflow: Overflow = WRAP) -> int:
-        """Raw int nearest ``x`` (a real value) under ``rounding``, then ``overflow``.
-
-        Exact: ``x`` is taken as the exact binary rational a float is, so no double rounding.
-        C's ``_IQ(x)`` macro is ``(long)(x * 2**q)``: pass ``TOWARD_ZERO`` to mimic it.
-        Raises :class:`FixedPointError` for NaN or infinity.
-        """
-        if isinstance(x, bool) or not isinstance(x, (int, float)):
-            raise FixedPointError(f"cannot quantize {x!r} to {self.name}: not a real number")
-        if isinstance(x, float) and not math.isfinite(x):
-            raise FixedPointError(f"cannot quantize {x!r} to {self.name}")
-        num, den = x.as_integer_ratio()  # den is a power of two for floats and ints
-        k = den.bit_length() - 1 - self.frac_bits
-        if k <= 0:
-            return _narrow(num << -k, 0, self, rounding, overflow, None)
-        return _narrow(num, k, self, rounding, overflow, None)
-
-    def to_float(self, raw: int) -> float:
-        """Real value of ``raw`` (exact up to float's 53-bit precision)."""
-        return math.ldexp(raw, -self.frac_bits)
-
-
-def SQ(int_bits: int, frac_bits: int) -> QFormat:  # noqa: N802 (the format's conventional name)
-    """Signed format, ``int_bits`` INCLUDING the sign bit: ``SQ(1, 15)`` is Q15 in 16 bits."""
-    return QFormat(True, int_bits, frac_bits)
-
-
-def UQ(int_bits: int, frac_bits: int) -> QFormat:  # noqa: N802
-    """Unsigned format: ``UQ(0, 16)`` is 16 fraction bits in a 16-bit word, range [0, 1)."""
-    return QFormat(False, int_bits, frac_bits)
-
-
-# --- the one narrowing step -----------------------------------------------------------------------
-
-def _round_shift(x: int, s: int, rounding: Rounding) -> int:
-    """x / 2**s rounded to an int (s > 0)."""
-    if rounding is FLOOR:
-        return x >> s
-    if rounding is HALF_UP:
-        return (x + (1 << (s - 1))) >> s
-    if rounding is TOWARD_ZERO:
-        return x >> s if x >= 0 else -((-x) >> s)
-    if rounding is CONVERGENT:
-        q = x >> s
-        r = x & ((1 << s) - 1)
-        half = 1 << (s - 1)
-        if r > half or (r == half and q & 1):
-            q += 1
-        return q
-    raise FixedPointError(f"rounding must be a Rounding member, not {rounding!r}")
-
-
-def _narrow(x: int, s: int, out: QFormat, rounding: Rounding, overflow: Overflow,
-            probe: Probe | None) -> int:
-    """Cast the exact value ``x * 2**-(out.frac_bits + s)`` to ``out``."""
-    if s > 0:
-        x = _round_shift(x, s, rounding)
-    elif s < 0:
-        x = x << -s
-    lo = out.min_raw
-    hi = out.max_raw
-    if lo <= x <= hi:
-        if probe is not None:
-            probe._bind(out)
-            probe._seen(x)
-        return x
-    if probe is not None:
-        probe._bind(out)
-        probe._seen_over(x)
-    if overflow is WRAP:
-        if probe is not None:
-            probe.wraps += 1
-        w = out.word_bits
-        return (((x - lo) & ((1 << w) - 1)) + lo)
-    if overflow is SATURATE:
-        if probe is not None:
-            probe.saturations += 1
-        return hi if x > hi else lo
-    raise FixedPointError(f"overflow must be an Overflow member, not {overflow!r}")
-
-
 # --- generic raw-int operations -------------------------------------------------------------------
 
-def cast(raw: int, from_fmt: QFormat, to_fmt: QFormat, rounding: Rounding = FLOOR,
-         overflow: Overflow = WRAP, probe: Probe | None = None) -> int:
+
+def cast(
+    raw: int,
+    from_fmt: QFormat,
+    to_fmt: QFormat,
+    rounding: Rounding = FLOOR,
+    overflow: Overflow = WRAP,
+    probe: Probe | None = None,
+) -> int:
     """``raw`` (in ``from_fmt``) re-expressed in ``to_fmt``: rounding first, then overflow."""
     return _narrow(raw, from_fmt.frac_bits - to_fmt.frac_bits, to_fmt, rounding, overflow, probe)
 
 
-def mul(a: int, fa: QFormat, b: int, fb: QFormat, out_fmt: QFormat, rounding: Rounding = FLOOR,
-        overflow: Overflow = WRAP, probe: Probe | None = None) -> int:
+def mul(
+    a: int,
+    fa: QFormat,
+    b: int,
+    fb: QFormat,
+    out_fmt: QFormat,
+    rounding: Rounding = FLOOR,
+    overflow: Overflow = WRAP,
+    probe: Probe | None = None,
+) -> int:
     """Exact product ``a*b`` (fraction bits fa.frac_bits + fb.frac_bits), then ONE cast to out_fmt."""
-    return _narrow(a * b, fa.frac_bits + fb.frac_bits - out_fmt.frac_bits, out_fmt, rounding,
-                   overflow, probe)
+    return _narrow(a * b, fa.frac_bits + fb.frac_bits - out_fmt.frac_bits, out_fmt, rounding, overflow, probe)
 
 
 def _align(a: int, fa: QFormat, b: int, fb: QFormat) -> tuple[int, int, int]:
@@ -278,22 +136,44 @@ def _align(a: int, fa: QFormat, b: int, fb: QFormat) -> tuple[int, int, int]:
     return a << -d, b, fb.frac_bits
 
 
-def add(a: int, fa: QFormat, b: int, fb: QFormat, out_fmt: QFormat, rounding: Rounding = FLOOR,
-        overflow: Overflow = WRAP, probe: Probe | None = None) -> int:
+def add(
+    a: int,
+    fa: QFormat,
+    b: int,
+    fb: QFormat,
+    out_fmt: QFormat,
+    rounding: Rounding = FLOOR,
+    overflow: Overflow = WRAP,
+    probe: Probe | None = None,
+) -> int:
     """Exact sum (aligned to the finer operand), then ONE cast to ``out_fmt``."""
     a, b, f = _align(a, fa, b, fb)
     return _narrow(a + b, f - out_fmt.frac_bits, out_fmt, rounding, overflow, probe)
 
 
-def sub(a: int, fa: QFormat, b: int, fb: QFormat, out_fmt: QFormat, rounding: Rounding = FLOOR,
-        overflow: Overflow = WRAP, probe: Probe | None = None) -> int:
+def sub(
+    a: int,
+    fa: QFormat,
+    b: int,
+    fb: QFormat,
+    out_fmt: QFormat,
+    rounding: Rounding = FLOOR,
+    overflow: Overflow = WRAP,
+    probe: Probe | None = None,
+) -> int:
     """Exact difference ``a - b``, then ONE cast to ``out_fmt``."""
     a, b, f = _align(a, fa, b, fb)
     return _narrow(a - b, f - out_fmt.frac_bits, out_fmt, rounding, overflow, probe)
 
 
-def shift(raw: int, n: int, fmt: QFormat, rounding: Rounding = FLOOR, overflow: Overflow = WRAP,
-          probe: Probe | None = None) -> int:
+def shift(
+    raw: int,
+    n: int,
+    fmt: QFormat,
+    rounding: Rounding = FLOOR,
+    overflow: Overflow = WRAP,
+    probe: Probe | None = None,
+) -> int:
     """``raw * 2**n`` kept in ``fmt`` (n > 0: left, overflow applies; n < 0: right, rounding applies)."""
     return _narrow(raw, -n, fmt, rounding, overflow, probe)
 
@@ -320,6 +200,7 @@ def to_float(raw: int, fmt: QFormat) -> float:
 
 # --- compiled operation sites ---------------------------------------------------------------------
 
+
 def _check_modes(rounding: object, overflow: object) -> None:
     if not isinstance(rounding, Rounding):
         raise FixedPointError(f"rounding must be a Rounding member, not {rounding!r}")
@@ -327,9 +208,18 @@ def _check_modes(rounding: object, overflow: object) -> None:
         raise FixedPointError(f"overflow must be an Overflow member, not {overflow!r}")
 
 
-def _compile(args: str, expr: str, s: int, out: QFormat, rounding: Rounding, overflow: Overflow,
-             probe: Probe | None, counter: CycleCounter | None, charge: Iterable[str],
-             site: str) -> Callable[..., int]:
+def _compile(
+    args: str,
+    expr: str,
+    s: int,
+    out: QFormat,
+    rounding: Rounding,
+    overflow: Overflow,
+    probe: Probe | None,
+    counter: CycleCounter | None,
+    charge: Iterable[str],
+    site: str,
+) -> Callable[..., int]:
     """Generate ``def op(args): <exact expr>; <round shift s>; <probe>; <overflow>; return``."""
     _check_modes(rounding, overflow)
     body: list[str] = []
@@ -356,8 +246,7 @@ def _compile(args: str, expr: str, s: int, out: QFormat, rounding: Rounding, ove
         body.append(f"C.cycles += {cycles}")
     lo, hi, w = out.min_raw, out.max_raw, out.word_bits
     if overflow is WRAP:
-        on_hi = on_lo = (f"((x + {-lo}) & {(1 << w) - 1}) - {-lo}" if out.signed
-                         else f"x & {(1 << w) - 1}")
+        on_hi = on_lo = f"((x + {-lo}) & {(1 << w) - 1}) - {-lo}" if out.signed else f"x & {(1 << w) - 1}"
     else:
         on_hi, on_lo = str(hi), str(lo)
     if probe is not None:
@@ -366,22 +255,36 @@ def _compile(args: str, expr: str, s: int, out: QFormat, rounding: Rounding, ove
         # two compares in steady state, and only a new extreme is tested against the range.
         probe._bind(out)
         event = "wraps" if overflow is WRAP else "saturations"
-        over = [f"    P.{event} += 1",
-                "    if x > P.hi_over: P.hi_over = x",
-                "    if x < P.lo_over: P.lo_over = x"]
-        body += ["if x > P.hi_in:", f"    if x > {hi}:", *("    " + o for o in over),
-                 f"        return {on_hi}", "    P.hi_in = x", "    if x < P.lo_in: P.lo_in = x",
-                 "    return x",
-                 "if x < P.lo_in:", f"    if x < {lo}:", *("    " + o for o in over),
-                 f"        return {on_lo}", "    P.lo_in = x",
-                 "return x"]
+        over = [
+            f"    P.{event} += 1",
+            "    if x > P.hi_over: P.hi_over = x",
+            "    if x < P.lo_over: P.lo_over = x",
+        ]
+        body += [
+            "if x > P.hi_in:",
+            f"    if x > {hi}:",
+            *("    " + o for o in over),
+            f"        return {on_hi}",
+            "    P.hi_in = x",
+            "    if x < P.lo_in: P.lo_in = x",
+            "    return x",
+            "if x < P.lo_in:",
+            f"    if x < {lo}:",
+            *("    " + o for o in over),
+            f"        return {on_lo}",
+            "    P.lo_in = x",
+            "return x",
+        ]
     elif overflow is WRAP:
         body.append(f"return x if {lo} <= x <= {hi} else {on_hi}")
     else:
         body.append(f"return {hi} if x > {hi} else ({lo} if x < {lo} else x)")
     # P and C become closure cells of the generated function (fast to load, not globals).
-    src = (f"def make(P, C):\n    def {site}({args}):\n"
-           + "".join(f"        {line}\n" for line in body) + f"    return {site}\n")
+    src = (
+        f"def make(P, C):\n    def {site}({args}):\n"
+        + "".join(f"        {line}\n" for line in body)
+        + f"    return {site}\n"
+    )
     env: dict[str, object] = {"__builtins__": {}}
     exec(compile(src, f"<fixed {site}>", "exec"), env)  # noqa: S102 (source built from ints only)
     make = typing.cast("Callable[[Probe | None, CycleCounter | None], Callable[..., int]]", env["make"])
@@ -406,10 +309,16 @@ def _extra_charges(s: int, rounding: Rounding, overflow: Overflow) -> list[str]:
     return keys
 
 
-def mul_op(fa: QFormat, fb: QFormat, out_fmt: QFormat, rounding: Rounding = FLOOR,
-           overflow: Overflow = WRAP, probe: Probe | None = None,
-           counter: CycleCounter | None = None, charge: Iterable[str] | None = None
-           ) -> Callable[[int, int], int]:
+def mul_op(
+    fa: QFormat,
+    fb: QFormat,
+    out_fmt: QFormat,
+    rounding: Rounding = FLOOR,
+    overflow: Overflow = WRAP,
+    probe: Probe | None = None,
+    counter: CycleCounter | None = None,
+    charge: Iterable[str] | None = None,
+) -> Callable[[int, int], int]:
     """Compiled ``f(a, b)`` = :func:`mul` with these formats and modes.
 
     ``counter`` is charged per call with the target's cost of the variant: ``"mul"`` (floor,
@@ -418,13 +327,21 @@ def mul_op(fa: QFormat, fb: QFormat, out_fmt: QFormat, rounding: Rounding = FLOO
     _check_modes(rounding, overflow)
     s = fa.frac_bits + fb.frac_bits - out_fmt.frac_bits
     keys = list(charge) if charge is not None else [_mul_variant(rounding, overflow, s)]
-    return _compile("a, b", "a * b", s, out_fmt, rounding, overflow, probe, counter, keys,
-                    "mul_site")
+    return _compile("a, b", "a * b", s, out_fmt, rounding, overflow, probe, counter, keys, "mul_site")
 
 
-def _addsub_op(sign: str, fa: QFormat, fb: QFormat, out_fmt: QFormat, rounding: Rounding,
-               overflow: Overflow, probe: Probe | None, counter: CycleCounter | None,
-               charge: Iterable[str] | None, base: str) -> Callable[[int, int], int]:
+def _addsub_op(
+    sign: str,
+    fa: QFormat,
+    fb: QFormat,
+    out_fmt: QFormat,
+    rounding: Rounding,
+    overflow: Overflow,
+    probe: Probe | None,
+    counter: CycleCounter | None,
+    charge: Iterable[str] | None,
+    base: str,
+) -> Callable[[int, int], int]:
     _check_modes(rounding, overflow)
     d = fa.frac_bits - fb.frac_bits
     a_expr = "a" if d >= 0 else f"(a << {-d})"
@@ -432,30 +349,57 @@ def _addsub_op(sign: str, fa: QFormat, fb: QFormat, out_fmt: QFormat, rounding: 
     f = max(fa.frac_bits, fb.frac_bits)
     s = f - out_fmt.frac_bits
     keys = list(charge) if charge is not None else [base, *_extra_charges(s, rounding, overflow)]
-    return _compile("a, b", f"{a_expr} {sign} {b_expr}", s, out_fmt, rounding, overflow, probe,
-                    counter, keys, f"{base}_site")
+    return _compile(
+        "a, b",
+        f"{a_expr} {sign} {b_expr}",
+        s,
+        out_fmt,
+        rounding,
+        overflow,
+        probe,
+        counter,
+        keys,
+        f"{base}_site",
+    )
 
 
-def add_op(fa: QFormat, fb: QFormat, out_fmt: QFormat, rounding: Rounding = FLOOR,
-           overflow: Overflow = WRAP, probe: Probe | None = None,
-           counter: CycleCounter | None = None, charge: Iterable[str] | None = None
-           ) -> Callable[[int, int], int]:
+def add_op(
+    fa: QFormat,
+    fb: QFormat,
+    out_fmt: QFormat,
+    rounding: Rounding = FLOOR,
+    overflow: Overflow = WRAP,
+    probe: Probe | None = None,
+    counter: CycleCounter | None = None,
+    charge: Iterable[str] | None = None,
+) -> Callable[[int, int], int]:
     """Compiled ``f(a, b)`` = :func:`add`; charges ``"add"`` (+ ``"shift"``/``"round"``, ``"sat"``)."""
     return _addsub_op("+", fa, fb, out_fmt, rounding, overflow, probe, counter, charge, "add")
 
 
-def sub_op(fa: QFormat, fb: QFormat, out_fmt: QFormat, rounding: Rounding = FLOOR,
-           overflow: Overflow = WRAP, probe: Probe | None = None,
-           counter: CycleCounter | None = None, charge: Iterable[str] | None = None
-           ) -> Callable[[int, int], int]:
+def sub_op(
+    fa: QFormat,
+    fb: QFormat,
+    out_fmt: QFormat,
+    rounding: Rounding = FLOOR,
+    overflow: Overflow = WRAP,
+    probe: Probe | None = None,
+    counter: CycleCounter | None = None,
+    charge: Iterable[str] | None = None,
+) -> Callable[[int, int], int]:
     """Compiled ``f(a, b)`` = :func:`sub` (``a - b``); charges ``"sub"`` (+ as :func:`add_op`)."""
     return _addsub_op("-", fa, fb, out_fmt, rounding, overflow, probe, counter, charge, "sub")
 
 
-def cast_op(from_fmt: QFormat, to_fmt: QFormat, rounding: Rounding = FLOOR,
-            overflow: Overflow = WRAP, probe: Probe | None = None,
-            counter: CycleCounter | None = None, charge: Iterable[str] | None = None
-            ) -> Callable[[int], int]:
+def cast_op(
+    from_fmt: QFormat,
+    to_fmt: QFormat,
+    rounding: Rounding = FLOOR,
+    overflow: Overflow = WRAP,
+    probe: Probe | None = None,
+    counter: CycleCounter | None = None,
+    charge: Iterable[str] | None = None,
+) -> Callable[[int], int]:
     """Compiled ``f(raw)`` = :func:`cast`; charges ``"shift"``/``"round"`` and ``"sat"`` as needed.
 
     ``cast_op(F, F, overflow=SATURATE)`` is a compiled saturation of a wider intermediate to F.
@@ -466,9 +410,15 @@ def cast_op(from_fmt: QFormat, to_fmt: QFormat, rounding: Rounding = FLOOR,
     return _compile("a", "a", s, to_fmt, rounding, overflow, probe, counter, keys, "cast_site")
 
 
-def shift_op(n: int, fmt: QFormat, rounding: Rounding = FLOOR, overflow: Overflow = WRAP,
-             probe: Probe | None = None, counter: CycleCounter | None = None,
-             charge: Iterable[str] | None = None) -> Callable[[int], int]:
+def shift_op(
+    n: int,
+    fmt: QFormat,
+    rounding: Rounding = FLOOR,
+    overflow: Overflow = WRAP,
+    probe: Probe | None = None,
+    counter: CycleCounter | None = None,
+    charge: Iterable[str] | None = None,
+) -> Callable[[int], int]:
     """Compiled ``f(raw)`` = :func:`shift` by ``n`` bits (``raw * 2**n`` in ``fmt``)."""
     if not _is_int(n):
         raise FixedPointError(f"shift count must be an int, not {n!r}")
@@ -477,11 +427,16 @@ def shift_op(n: int, fmt: QFormat, rounding: Rounding = FLOOR, overflow: Overflo
     return _compile("a", "a", -n, fmt, rounding, overflow, probe, counter, keys, "shift_site")
 
 
-def mac_op(products: Iterable[tuple[QFormat, QFormat]], out_fmt: QFormat,
-           rounding: Rounding = FLOOR, overflow: Overflow = WRAP,
-           addends: Iterable[QFormat] = (), probe: Probe | None = None,
-           counter: CycleCounter | None = None, charge: Iterable[str] | None = None
-           ) -> Callable[..., int]:
+def mac_op(
+    products: Iterable[tuple[QFormat, QFormat]],
+    out_fmt: QFormat,
+    rounding: Rounding = FLOOR,
+    overflow: Overflow = WRAP,
+    addends: Iterable[QFormat] = (),
+    probe: Probe | None = None,
+    counter: CycleCounter | None = None,
+    charge: Iterable[str] | None = None,
+) -> Callable[..., int]:
     """Compiled ``f(a0, b0, a1, b1, ..., c0, c1, ...)`` = ONE cast of the exact
     ``sum(a_i * b_i) + sum(c_j)`` (a wide accumulator, like CMSIS ``arm_pid_q15``'s 64-bit one).
 
@@ -497,18 +452,21 @@ def mac_op(products: Iterable[tuple[QFormat, QFormat]], out_fmt: QFormat,
     fracs = [fa.frac_bits + fb.frac_bits for fa, fb in prods] + [c.frac_bits for c in adds]
     f = max(fracs)
     args, terms = [], []
-    for k, (fr, _) in enumerate(zip(fracs[:len(prods)], prods)):
+    for k, (fr, _) in enumerate(zip(fracs[: len(prods)], prods)):
         args += [f"a{k}", f"b{k}"]
         terms.append(f"a{k} * b{k}" if fr == f else f"((a{k} * b{k}) << {f - fr})")
-    for k, fr in enumerate(fracs[len(prods):]):
+    for k, fr in enumerate(fracs[len(prods) :]):
         args.append(f"c{k}")
         terms.append(f"c{k}" if fr == f else f"(c{k} << {f - fr})")
     s = f - out_fmt.frac_bits
-    keys = (list(charge) if charge is not None else
-            ["mul"] * len(prods) + ["add"] * (len(terms) - 1)
-            + _extra_charges(s, rounding, overflow))
-    return _compile(", ".join(args), " + ".join(terms), s, out_fmt, rounding, overflow, probe,
-                    counter, keys, "mac_site")
+    keys = (
+        list(charge)
+        if charge is not None
+        else ["mul"] * len(prods) + ["add"] * (len(terms) - 1) + _extra_charges(s, rounding, overflow)
+    )
+    return _compile(
+        ", ".join(args), " + ".join(terms), s, out_fmt, rounding, overflow, probe, counter, keys, "mac_site"
+    )
 
 
 # --- TI IQmath semantics (32-bit _iq) -------------------------------------------------------------
@@ -551,193 +509,8 @@ def iq_sat(x: int, pos: int, neg: int) -> int:
     return pos if x > pos else (neg if x < neg else x)
 
 
-# --- instrumentation ------------------------------------------------------------------------------
-
-class Probe:
-    """Per-operation-site log: min/max of the ideal (rounded, pre-overflow) raw result, wrap and
-    saturation events. Bound to the site's output format on first use; several sites with the
-    same output format may share one probe.
-
-    ``min_raw``/``max_raw`` are +inf/-inf until a value is seen. Reset with :meth:`reset`.
-    Sites do not count calls (that would cost a third of the instrumentation).
-    """
-
-    __slots__ = ("name", "fmt", "lo_in", "hi_in", "lo_over", "hi_over", "wraps", "saturations")
-
-    def __init__(self, name: str) -> None:
-        if not isinstance(name, str) or not name:
-            raise FixedPointError(f"probe name must be a non-empty str, not {name!r}")
-        self.name = name
-        self.fmt: QFormat | None = None
-        self.reset()
-
-    def reset(self) -> None:
-        """Forget all samples (keeps the bound format)."""
-        # In-range extremes start inverted at the format's ends (lo_in = max_raw, hi_in =
-        # min_raw): then lo_in <= hi_in exactly when an in-range value was seen, and a compiled
-        # site can test only new extremes against the range (see _compile).
-        fmt = self.fmt
-        self.lo_in: int = fmt.max_raw if fmt else 1
-        self.hi_in: int = fmt.min_raw if fmt else 0
-        self.lo_over: int | float = math.inf
-        self.hi_over: int | float = -math.inf
-        self.wraps = 0
-        self.saturations = 0
-
-    @property
-    def min_raw(self) -> int | float:
-        """Most negative ideal raw result seen (+inf when none)."""
-        return min(self.lo_in if self.lo_in <= self.hi_in else math.inf, self.lo_over)
-
-    @property
-    def max_raw(self) -> int | float:
-        """Most positive ideal raw result seen (-inf when none)."""
-        return max(self.hi_in if self.lo_in <= self.hi_in else -math.inf, self.hi_over)
-
-    @property
-    def seen(self) -> bool:
-        """True once any value was logged."""
-        return self.min_raw <= self.max_raw
-
-    def _bind(self, fmt: QFormat) -> None:
-        if self.fmt is None:
-            self.fmt = fmt
-            self.reset()
-        elif self.fmt != fmt:
-            raise FixedPointError(
-                f"probe {self.name!r} is bound to {self.fmt.name}, cannot log a {fmt.name} result")
-
-    def _seen(self, x: int) -> None:
-        if x < self.lo_in:
-            self.lo_in = x
-        if x > self.hi_in:
-            self.hi_in = x
-
-    def _seen_over(self, x: int) -> None:
-        if x < self.lo_over:
-            self.lo_over = x
-        if x > self.hi_over:
-            self.hi_over = x
-
-    def record(self, raw: int, fmt: QFormat) -> None:
-        """Log a value computed outside the compiled sites (e.g. a state variable): min, max."""
-        self._bind(fmt)
-        if fmt.min_raw <= raw <= fmt.max_raw:
-            self._seen(raw)
-        else:
-            self._seen_over(raw)
-
-    def __repr__(self) -> str:
-        f = self.fmt.name if self.fmt else "unbound"
-        return (f"Probe({self.name!r}, {f}, min_raw={self.min_raw}, max_raw={self.max_raw}, "
-                f"wraps={self.wraps}, saturations={self.saturations})")
-
-
-@dataclass(frozen=True)
-class RangeRow:
-    """One line of a range report. ``needed_int_bits`` covers [min, max] seen (including the sign
-    bit when signed); ``proposed`` keeps the word length with ``needed + margin`` integer bits."""
-
-    name: str
-    fmt: QFormat
-    min_value: float
-    max_value: float
-    wraps: int
-    saturations: int
-    needed_int_bits: int
-    proposed: QFormat | None
-
-
-def _needed_int_bits(lo: int, hi: int, fmt: QFormat) -> int:
-    """Fewest integer bits holding raw lo..hi at fmt.frac_bits (sign bit counted when signed)."""
-    if fmt.signed:
-        w = max(hi.bit_length(), (-lo - 1).bit_length() if lo < 0 else 0) + 1
-    else:
-        w = max(hi.bit_length(), 1)
-    return w - fmt.frac_bits
-
-
-def range_rows(probes: Iterable[Probe], margin_bits: int = 2) -> list[RangeRow]:
-    """Structured range report, one :class:`RangeRow` per probe that has seen a value."""
-    if not _is_int(margin_bits) or margin_bits < 0:
-        raise FixedPointError(f"margin_bits must be an int >= 0, not {margin_bits!r}")
-    rows = []
-    for p in probes:
-        if p.fmt is None or not p.seen:
-            continue
-        fmt = p.fmt
-        lo, hi = int(p.min_raw), int(p.max_raw)
-        need = _needed_int_bits(lo, hi, fmt)
-        if not fmt.signed and lo < 0:
-            need = _needed_int_bits(lo, hi, SQ(fmt.int_bits, fmt.frac_bits))
-        prop_int = need + margin_bits
-        signed = fmt.signed or lo < 0
-        try:
-            proposed: QFormat | None = QFormat(signed, prop_int, fmt.word_bits - prop_int)
-        except FixedPointError:
-            proposed = None
-        rows.append(RangeRow(p.name, fmt, fmt.to_float(lo), fmt.to_float(hi), p.wraps,
-                             p.saturations, need, proposed))
-    return rows
-
-
-def range_report(probes: Iterable[Probe], margin_bits: int = 2, file: IO[str] | None = None) -> str:
-    """Table of per-site min/max in real units, overflow counts and a proposed format.
-
-    The proposal keeps each site's word length and gives it ``needed + margin_bits`` integer bits
-    (the Fixed-Point Tool's "safety margin"), so the remaining bits go to the fraction. Returns the
-    text; also writes it to ``file`` when given.
-    """
-    rows = range_rows(probes, margin_bits)
-    head = (f"{'site':<24} {'format':>9} {'min':>13} {'max':>13} {'wraps':>7} "
-            f"{'sats':>7} {'int_bits':>8} {'proposed':>9}")
-    lines = [head, "-" * len(head)]
-    for r in rows:
-        flag = "" if r.needed_int_bits <= r.fmt.int_bits else "  OVERFLOWS"
-        lines.append(
-            f"{r.name:<24} {r.fmt.name:>9} {r.min_value:>13.6g} {r.max_value:>13.6g} "
-            f"{r.wraps:>7} {r.saturations:>7} {r.needed_int_bits:>8} "
-            f"{r.proposed.name if r.proposed else '-':>9}{flag}")
-    lines.append(f"(int_bits: needed for the range seen, sign included; proposed: +{margin_bits} "
-                 f"margin bits, same word length)")
-    text = "\n".join(lines)
-    if file is not None:
-        print(text, file=file)
-    return text
-
-
-class Instrument:
-    """Registry of probes by name: ``inst.probe("pid.x.p")`` gets or creates one."""
-
-    def __init__(self) -> None:
-        self._probes: dict[str, Probe] = {}
-
-    def probe(self, name: str) -> Probe:
-        p = self._probes.get(name)
-        if p is None:
-            p = self._probes[name] = Probe(name)
-        return p
-
-    @property
-    def probes(self) -> list[Probe]:
-        return list(self._probes.values())
-
-    def reset(self) -> None:
-        for p in self._probes.values():
-            p.reset()
-
-    def total_overflows(self) -> int:
-        """Wraps plus saturations over all sites."""
-        return sum(p.wraps + p.saturations for p in self._probes.values())
-
-    def range_rows(self, margin_bits: int = 2) -> list[RangeRow]:
-        return range_rows(self._probes.values(), margin_bits)
-
-    def range_report(self, margin_bits: int = 2, file: IO[str] | None = None) -> str:
-        return range_report(self._probes.values(), margin_bits, file)
-
-
 # --- coefficients ---------------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class Coefficient:
@@ -755,8 +528,7 @@ class Coefficient:
     error_rel: float
 
 
-def quantize_coefficient(name: str, value: float, fmt: QFormat,
-                         rounding: Rounding = HALF_UP) -> Coefficient:
+def quantize_coefficient(name: str, value: float, fmt: QFormat, rounding: Rounding = HALF_UP) -> Coefficient:
     """Quantize a design coefficient to ``fmt`` (rounded to nearest by default, never wrapped).
 
     Raises :class:`FixedPointError` naming the coefficient, the value and the range when the
@@ -772,7 +544,8 @@ def quantize_coefficient(name: str, value: float, fmt: QFormat,
     if not fmt.min_raw <= raw <= fmt.max_raw:
         raise FixedPointError(
             f"coefficient {name} = {value!r} does not fit {fmt.name} "
-            f"(range {fmt.min_value!r} .. {fmt.max_value!r})")
+            f"(range {fmt.min_value!r} .. {fmt.max_value!r})"
+        )
     rep = fmt.to_float(raw)
     err = rep - value
     return Coefficient(name, float(value), fmt, raw, rep, err, err / value if value else 0.0)

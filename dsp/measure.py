@@ -23,7 +23,9 @@ Estimators (:data:`ESTIMATORS`): ``backdiff``, the backward difference θ̇(k) =
 (:class:`BackDiff`, :class:`QBackDiff`): half a sample of lag, one count per sample of
 quantisation (1/h counts/s); ``mt`` (:mod:`deltaservo.dsp.mt`), the M/T method on the edge
 timing the FPGA latches with POSITION (EDGE_AGE_CYCLES, ENC_STATUS.direction): no count
-quantisation, and the position interpolated inside the count.
+quantisation, and the position interpolated inside the count; ``mtdiff``
+(:mod:`deltaservo.dsp.mtdiff`): mt's position and its backward difference as velocity (the
+backward difference's h/2 lag without its count quantisation).
 """
 
 from __future__ import annotations
@@ -83,10 +85,16 @@ def check_measurement_formats(fmts: MeasurementFormats) -> MeasurementFormats:
     """Return ``fmts`` or raise :class:`~formats.QFormatError` naming the format a law's internal
     words cannot hold."""
     for name, fmt in (("position", fmts.position), ("velocity", fmts.velocity)):
-        if not isinstance(fmt, fx.QFormat) or not fmt.signed or fmt.int_bits > 32 \
-                or not 0 <= fmt.frac_bits <= F.POS_ERROR.frac_bits:
-            raise F.QFormatError(f"measurement {name} format must be signed with at most 32 integer "
-                                 f"and {F.POS_ERROR.frac_bits} fraction bits, not {fmt!r}")
+        if (
+            not isinstance(fmt, fx.QFormat)
+            or not fmt.signed
+            or fmt.int_bits > 32
+            or not 0 <= fmt.frac_bits <= F.POS_ERROR.frac_bits
+        ):
+            raise F.QFormatError(
+                f"measurement {name} format must be signed with at most 32 integer "
+                f"and {F.POS_ERROR.frac_bits} fraction bits, not {fmt!r}"
+            )
     return fmts
 
 
@@ -123,12 +131,16 @@ class FixedPointEstimator(Protocol[S]):
     def step(self, state: S, *words: int) -> tuple[S, QMeasurement]: ...
     def step_ops(self) -> dict[str, int]: ...
     def step_cycles(self, target: Target) -> int: ...
-    def instrumented(self, instrument: fx.Instrument | None = None,
-                     counter: CycleCounter | None = None,
-                     prefix: str = "backdiff") -> FixedPointEstimator[S]: ...
+    def instrumented(
+        self,
+        instrument: fx.Instrument | None = None,
+        counter: CycleCounter | None = None,
+        prefix: str = "backdiff",
+    ) -> FixedPointEstimator[S]: ...
 
 
 # --- backdiff ------------------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class BackDiff:
@@ -196,8 +208,7 @@ class QBackDiff:
     instrument: fx.Instrument | None = field(default=None, compare=False)
     counter: CycleCounter | None = field(default=None, compare=False)
     prefix: str = "backdiff"
-    _step: Callable[[int, int], tuple[int, QMeasurement]] = field(init=False, repr=False,
-                                                                  compare=False)
+    _step: Callable[[int, int], tuple[int, QMeasurement]] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.velocity, bool):
@@ -223,19 +234,26 @@ class QBackDiff:
         return ops
 
     def step_cycles(self, target: Target) -> int:
-        return sum(target.cost(op) * n for op, n in self.step_ops().items())
+        return target.cycles(self.step_ops())
 
-    def instrumented(self, instrument: fx.Instrument | None = None,
-                     counter: CycleCounter | None = None, prefix: str = "backdiff") -> QBackDiff:
-        return QBackDiff(self.velocity, instrument if instrument is not None else fx.Instrument(),
-                         counter, prefix)
+    def instrumented(
+        self,
+        instrument: fx.Instrument | None = None,
+        counter: CycleCounter | None = None,
+        prefix: str = "backdiff",
+    ) -> QBackDiff:
+        return QBackDiff(
+            self.velocity, instrument if instrument is not None else fx.Instrument(), counter, prefix
+        )
 
     def _instrumented_step(self) -> Callable[[int, int], tuple[int, QMeasurement]]:
         inst = self.instrument if self.instrument is not None else fx.Instrument()
         C = self.counter
-        dpos = (fx.sub_op(F.POSITION, F.POSITION, F.DPOS, probe=inst.probe(f"{self.prefix}.dpos"),
-                          counter=C)
-                if self.velocity else None)
+        dpos = (
+            fx.sub_op(F.POSITION, F.POSITION, F.DPOS, probe=inst.probe(f"{self.prefix}.dpos"), counter=C)
+            if self.velocity
+            else None
+        )
 
         def backdiff_instrumented(state: int, counts: int) -> tuple[int, QMeasurement]:
             if C is not None:
@@ -274,10 +292,27 @@ def _mt_fixed(velocity: bool, timing: Any) -> FixedPointEstimator[Any]:
     return _mt.QMT(timing, velocity)
 
 
+def _mtdiff_float(h_s: float, counts_per_rad: float | None) -> FloatEstimator[Any]:
+    if counts_per_rad is None:
+        raise ControlParamError("estimator 'mtdiff' needs counts_per_rad")
+    from deltaservo.dsp.mtdiff import MTDiff  # mtdiff builds on mt, which imports this module
+
+    return MTDiff(h_s, counts_per_rad)
+
+
+def _mtdiff_fixed(velocity: bool, timing: Any) -> FixedPointEstimator[Any]:
+    if timing is None:
+        raise ControlParamError("estimator 'mtdiff' needs the FPGA's edge timing (an EdgeTiming)")
+    from deltaservo.dsp.mtdiff import QMTDiff
+
+    return QMTDiff(timing, velocity)
+
+
 #: estimator name -> (float factory, bit-true factory)
 ESTIMATORS: dict[str, tuple[FloatFactory, FixedFactory]] = {
     "backdiff": (_backdiff_float, _backdiff_fixed),
     "mt": (_mt_float, _mt_fixed),
+    "mtdiff": (_mtdiff_float, _mtdiff_fixed),
 }
 
 

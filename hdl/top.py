@@ -24,12 +24,15 @@ once, drive_enable_n high, and a DAC update with the 0 V code (0x0000) on every 
 soon as the DAC is idle.
 
 The register map is :func:`~deltaservo.hdl.regmap.build_register_map` of the same parameters
-(``self.regmap``). Pins (all ``sync``-domain, except the raw encoder and e-stop inputs, which the
-cores synchronise): ``bus`` (Wishbone slave, see :mod:`~deltaservo.hdl.bank`), ``enc_a``, ``enc_b``,
+(``self.regmap``). Pins (all ``sync``-domain, except the raw encoder, e-stop and SPI inputs, which
+the cores synchronise): the host interface, by ``bus``: ``"wishbone"`` a ``bus`` port (Wishbone
+slave, see :mod:`~deltaservo.hdl.bank`), ``"spi"`` ``spi_sclk``, ``spi_mosi``, ``spi_cs_n: In(1)``
+and ``spi_miso: Out(1)`` (an :class:`~deltaservo.hdl.spi.SpiBridge` in front of the same bank;
+frame and maximum SCLK in :mod:`deltaservo.hdl.spi`); then ``enc_a``, ``enc_b``,
 ``enc_index: In(n_axes)``, ``estop_n: In(1)`` (active low), with a DAC: ``dac_sclk``,
 ``dac_sdin``, ``dac_sync_n``, ``dac_ldac_n: Out(n_dacs)`` (one AD5754R per 4 axes: channel k of
 DAC j is axis 4j + k; only the channels of existing axes are shifted and powered up), with PWM:
-``pwm_h``, ``pwm_l``, ``pwm_dir: Out(n_axes)``, then ``drive_enable: Out(1)``, ``irq: Out(1)``.
+``pwm_h``, ``pwm_l``, ``pwm_dir: Out(n_axes)``, then ``drive_enable_n: Out(1)`` (active low), ``irq: Out(1)``.
 """
 
 from __future__ import annotations
@@ -44,66 +47,106 @@ from deltaservo.hdl.dac import Ad5754Master, check_timing, dac_timing
 from deltaservo.hdl.formats import COMMAND_BITS
 from deltaservo.hdl.pwm import CenterAlignedPwm
 from deltaservo.hdl.quadrature import QuadratureDecoder
-from deltaservo.hdl.regmap import (DEFAULT_CLK_HZ, DEFAULT_PWM_FREQUENCY_HZ, DEFAULT_SAMPLE_RATE_HZ,
-                                   build_register_map)
+from deltaservo.hdl.regmap import (
+    DEFAULT_CLK_HZ,
+    DEFAULT_PWM_FREQUENCY_HZ,
+    DEFAULT_SAMPLE_RATE_HZ,
+    build_register_map,
+)
 from deltaservo.hdl.safety import SafetyMonitor
+from deltaservo.hdl.spi import SpiBridge
 from deltaservo.hdl.timebase import SampleTimebase
 
-__all__ = ["ServoCore", "DAC_CHANNELS"]
+__all__ = ["ServoCore", "DAC_CHANNELS", "BUS_KINDS", "DEFAULT_BUS"]
 
 #: channels per AD5754R
 DAC_CHANNELS = 4
+#: host interfaces the top can be built with
+BUS_KINDS = ("wishbone", "spi")
+#: the default host interface (and the co-simulation's)
+DEFAULT_BUS = "wishbone"
 
 
 class ServoCore(wiring.Component):
     """Top level: ``n_axes`` (1..8) encoder inputs, command outputs ``output`` ("dac", "pwm",
-    "both"), Wishbone slave. ``clk_hz`` (integer Hz, ≥ 1 MHz) sets CLK_HZ and the reset values
-    of SAMPLE_PERIOD_CYCLES (``sample_rate_hz``), PWM_TOP_CYCLES (``pwm_frequency_hz``) and
-    DAC_SCLK_DIV (SCLK ≤ 30 MHz). ``dac_internal_reference`` False: an external reference on
-    REFIN (the AD5754R's internal one stays powered down); ``estop_filter_cycles`` N >= 2: the
-    e-stop pin must read low for N consecutive clocks (off by default, see
-    :class:`~deltaservo.hdl.safety.SafetyMonitor`); ``pwm_active_low`` bit i: the PWM pair of axis
-    i is active low (off = 1, see :class:`~deltaservo.hdl.pwm.CenterAlignedPwm`);
-    ``watchdog_timeout_cycles`` fixes the clock watchdog (default 20 ms of clocks). Bad parameters raise ValueError naming the
-    value.
+    "both"), host interface ``bus`` (:data:`BUS_KINDS`). ``clk_hz`` (integer Hz, ≥ 1 MHz) sets
+    CLK_HZ and the reset values of SAMPLE_PERIOD_CYCLES (``sample_rate_hz``), PWM_TOP_CYCLES
+    (``pwm_frequency_hz``) and DAC_SCLK_DIV (SCLK ≤ 30 MHz). ``dac_internal_reference`` False: an
+    external reference on REFIN (the AD5754R's internal one stays powered down);
+    ``estop_filter_cycles`` N >= 2: the e-stop pin must read low for N consecutive clocks (off by
+    default, see :class:`~deltaservo.hdl.safety.SafetyMonitor`); ``pwm_active_low`` bit i: the PWM
+    pair of axis i is active low (off = 1, see :class:`~deltaservo.hdl.pwm.CenterAlignedPwm`);
+    ``watchdog_timeout_cycles`` fixes the clock watchdog (default 20 ms of clocks). Bad parameters
+    raise ValueError naming the value.
 
     Latencies: strobe -> snapshot readable and irq high: 1 clock. Bus: one wait state, ack and
     data 2 clocks after the request, a write in its register 2 clocks after it
-    (:mod:`deltaservo.hdl.bank`). Commit -> ``active``: see
+    (:mod:`deltaservo.hdl.bank`); over SPI the bridge raises those requests at the cycles
+    :mod:`deltaservo.hdl.spi` gives. Commit -> ``active``: see
     :class:`~deltaservo.hdl.command.CommandPath`.
     ``applied`` -> DAC ``start``: 2 clocks when the DAC is idle.
     """
 
-    def __init__(self, n_axes: int = 3, clk_hz: int = DEFAULT_CLK_HZ, output: str = "both", *,
-                 sample_rate_hz: float = DEFAULT_SAMPLE_RATE_HZ,
-                 pwm_frequency_hz: float = DEFAULT_PWM_FREQUENCY_HZ,
-                 dac_internal_reference: bool = True, estop_filter_cycles: int = 0,
-                 pwm_active_low: int = 0, watchdog_timeout_cycles: int | None = None):
+    def __init__(
+        self,
+        n_axes: int = 3,
+        clk_hz: int = DEFAULT_CLK_HZ,
+        output: str = "both",
+        *,
+        sample_rate_hz: float = DEFAULT_SAMPLE_RATE_HZ,
+        pwm_frequency_hz: float = DEFAULT_PWM_FREQUENCY_HZ,
+        bus: str = DEFAULT_BUS,
+        dac_internal_reference: bool = True,
+        estop_filter_cycles: int = 0,
+        pwm_active_low: int = 0,
+        watchdog_timeout_cycles: int | None = None,
+    ):
         try:
-            self.regmap = build_register_map(n_axes, clk_hz, output, sample_rate_hz=sample_rate_hz,
-                                             pwm_frequency_hz=pwm_frequency_hz,
-                                             dac_internal_reference=dac_internal_reference,
-                                             watchdog_timeout_cycles=watchdog_timeout_cycles)
+            if bus not in BUS_KINDS:
+                raise ValueError(f"bus must be one of {', '.join(BUS_KINDS)}, not {bus!r}")
+            self.regmap = build_register_map(
+                n_axes,
+                clk_hz,
+                output,
+                sample_rate_hz=sample_rate_hz,
+                pwm_frequency_hz=pwm_frequency_hz,
+                dac_internal_reference=dac_internal_reference,
+                watchdog_timeout_cycles=watchdog_timeout_cycles,
+            )
             if self.regmap.has_dac:
                 check_timing(dac_timing(clk_hz))
         except ValueError:
             self._MustUse__silence = True  # a rejected constructor call is not an unused design
             raise
-        if isinstance(estop_filter_cycles, bool) or not isinstance(estop_filter_cycles, int) \
-                or not 0 <= estop_filter_cycles <= 0xFFFF:
+        if (
+            isinstance(estop_filter_cycles, bool)
+            or not isinstance(estop_filter_cycles, int)
+            or not 0 <= estop_filter_cycles <= 0xFFFF
+        ):
             self._MustUse__silence = True
-            raise ValueError(f"estop_filter_cycles must be an integer in 0..65535, not {estop_filter_cycles!r}")
-        if isinstance(pwm_active_low, bool) or not isinstance(pwm_active_low, int) \
-                or not 0 <= pwm_active_low < (1 << n_axes):
+            raise ValueError(
+                f"estop_filter_cycles must be an integer in 0..65535, not {estop_filter_cycles!r}"
+            )
+        if (
+            isinstance(pwm_active_low, bool)
+            or not isinstance(pwm_active_low, int)
+            or not 0 <= pwm_active_low < (1 << n_axes)
+        ):
             self._MustUse__silence = True
-            raise ValueError(f"pwm_active_low must be a bit mask in 0..{(1 << n_axes) - 1}, not {pwm_active_low!r}")
+            raise ValueError(
+                f"pwm_active_low must be a bit mask in 0..{(1 << n_axes) - 1}, not {pwm_active_low!r}"
+            )
         self.dac_internal_reference = dac_internal_reference
         self.estop_filter_cycles = estop_filter_cycles
         self.pwm_active_low = pwm_active_low
         self.n_axes = n_axes
+        self.bus_kind = bus
         self.n_dacs = -(-n_axes // DAC_CHANNELS) if self.regmap.has_dac else 0
-        members = {
-            "bus": In(wishbone_signature(self.regmap.addr_width)),
+        if bus == "spi":
+            members = {"spi_sclk": In(1), "spi_mosi": In(1), "spi_cs_n": In(1, init=1), "spi_miso": Out(1)}
+        else:
+            members = {"bus": In(wishbone_signature(self.regmap.addr_width))}
+        members |= {
             "enc_a": In(n_axes),
             "enc_b": In(n_axes),
             "enc_index": In(n_axes),
@@ -117,27 +160,43 @@ class ServoCore(wiring.Component):
                 "dac_ldac_n": Out(self.n_dacs, init=(1 << self.n_dacs) - 1),
             }
         if self.regmap.has_pwm:
-            members |= {"pwm_h": Out(n_axes, init=pwm_active_low), "pwm_l": Out(n_axes, init=pwm_active_low),
-                        "pwm_dir": Out(n_axes)}
+            members |= {
+                "pwm_h": Out(n_axes, init=pwm_active_low),
+                "pwm_l": Out(n_axes, init=pwm_active_low),
+                "pwm_dir": Out(n_axes),
+            }
         members |= {"drive_enable_n": Out(1, init=1), "irq": Out(1)}
         super().__init__(members)
 
     def _field(self, value, register, name):
         f = self.regmap.definition(register).field(name)
-        return value[f.lsb:f.lsb + f.width]
+        return value[f.lsb : f.lsb + f.width]
 
     def elaborate(self, platform):
         m = Module()
         rm, n = self.regmap, self.n_axes
         m.submodules.bank = bank = RegisterBank(rm, lookahead=("APPLY_DELAY_CYCLES", "WATCHDOG_STROBES"))
-        wiring.connect(m, wiring.flipped(self.bus), bank.bus)
+        if self.bus_kind == "spi":
+            m.submodules.spi = bridge = SpiBridge(rm.addr_width)
+            wiring.connect(m, bridge.bus, bank.bus)
+            m.d.comb += [
+                bridge.sclk.eq(self.spi_sclk),
+                bridge.mosi.eq(self.spi_mosi),
+                bridge.cs_n.eq(self.spi_cs_n),
+                self.spi_miso.eq(bridge.miso),
+                bridge.bus_error.eq(bank.bus_error.any()),
+            ]
+        else:
+            wiring.connect(m, wiring.flipped(self.bus), bank.bus)
         m.submodules.timebase = tb = SampleTimebase()
         # lookahead: the apply-point compares come from flip-flops (UP5K Fmax), same behaviour
         m.submodules.command = cmd = CommandPath(n, lookahead=True)
         m.submodules.safety = saf = SafetyMonitor(
-            lookahead=True, watchdog_strobes_init=rm.definition("WATCHDOG_STROBES").reset,
+            lookahead=True,
+            watchdog_strobes_init=rm.definition("WATCHDOG_STROBES").reset,
             watchdog_timeout_cycles=rm.definition("WATCHDOG_TIMEOUT_CYCLES").reset,
-            estop_filter_cycles=self.estop_filter_cycles)
+            estop_filter_cycles=self.estop_filter_cycles,
+        )
         decs = []
         for i in range(n):
             dec = QuadratureDecoder()
@@ -214,10 +273,19 @@ class ServoCore(wiring.Component):
                 "edge_age_cycles": dec.edge_age_cycles,
                 "index_position": dec.index_position,
             }
-            errors = self._pack(m, "ENC_ERRORS", f"_{i}", illegal_count=dec.illegal_count, glitch_count=dec.glitch_count)
-            status = self._pack(m, "ENC_STATUS", f"_{i}", illegal_flag=dec.illegal_flag, glitch_flag=dec.glitch_flag,
-                                index_armed=dec.index_armed, index_latched=dec.index_latched,
-                                direction=dec.direction)
+            errors = self._pack(
+                m, "ENC_ERRORS", f"_{i}", illegal_count=dec.illegal_count, glitch_count=dec.glitch_count
+            )
+            status = self._pack(
+                m,
+                "ENC_STATUS",
+                f"_{i}",
+                illegal_flag=dec.illegal_flag,
+                glitch_flag=dec.glitch_flag,
+                index_armed=dec.index_armed,
+                index_latched=dec.index_latched,
+                direction=dec.direction,
+            )
             snaps |= {"enc_errors": errors, "enc_status": status}
             for port, value in snaps.items():
                 reg = Signal(len(value), name=f"snap_{port}_{i}")
@@ -232,11 +300,22 @@ class ServoCore(wiring.Component):
             bank.fault_seq.eq(saf.fault_seq),
             bank.late_commit_count.eq(cmd.late_commit_count),
             bank.irq_overrun_count.eq(tb.irq_overrun_count),
-            bank.status.eq(self._pack(
-                m, "STATUS", irq_pending=tb.irq, safe=saf.safe, drive_enable=~saf.drive_enable_n,
-                fault_watchdog=saf.fault_watchdog, fault_estop=saf.fault_estop,
-                commit_pending=cmd.commit_pending, bus_error=bus_error, dac_busy=dac_busy,
-                armed=saf.armed, watchdog_locked=wd_locked)),
+            bank.status.eq(
+                self._pack(
+                    m,
+                    "STATUS",
+                    irq_pending=tb.irq,
+                    safe=saf.safe,
+                    drive_enable=~saf.drive_enable_n,
+                    fault_watchdog=saf.fault_watchdog,
+                    fault_estop=saf.fault_estop,
+                    commit_pending=cmd.commit_pending,
+                    bus_error=bus_error,
+                    dac_busy=dac_busy,
+                    armed=saf.armed,
+                    watchdog_locked=wd_locked,
+                )
+            ),
         ]
 
         if rm.has_dac:
@@ -265,8 +344,9 @@ class ServoCore(wiring.Component):
         busy = []
         for j in range(self.n_dacs):
             n_ch = min(DAC_CHANNELS, self.n_axes - j * DAC_CHANNELS)
-            dac = Ad5754Master(n_channels=n_ch, clk_hz=self.regmap.clk_hz,
-                               internal_reference=self.dac_internal_reference)
+            dac = Ad5754Master(
+                n_channels=n_ch, clk_hz=self.regmap.clk_hz, internal_reference=self.dac_internal_reference
+            )
             m.submodules[f"dac{j}"] = dac
             owed = Signal(name=f"dac{j}_owed")
             reinit_owed = Signal(name=f"dac{j}_reinit_owed")
@@ -308,5 +388,5 @@ class ServoCore(wiring.Component):
         word = Signal(reg.width, name=f"{register.lower()}_word{suffix}")
         for name, value in values.items():
             f = reg.field(name)
-            m.d.comb += word[f.lsb:f.lsb + f.width].eq(value)
+            m.d.comb += word[f.lsb : f.lsb + f.width].eq(value)
         return word

@@ -79,7 +79,7 @@ def test_generated_interrupt_makes_the_firmware_models_accesses_in_its_order(
 
     drive(fw.configure(), access)
     lib.ds_configure(fw_c)
-    assert _c_log(lib) == py_log and len(py_log) == 4 + rm.n_axes
+    assert _c_log(lib) == py_log and len(py_log) == 5 + rm.n_axes  # ..., TRIGGER.arm, CONTROL
     loop.start(1000)
     taken = []
     take = fw.reference.take

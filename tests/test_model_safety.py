@@ -5,12 +5,13 @@ sequence and re-init (reads, drive enable, DAC frames/LDACs and PWM pins, clock 
 
 import random
 
+from test_model import Stimulus, compare
+
 from deltaservo.hdl.dac import init_cycles, init_ldac_cycle
 from deltaservo.hdl.model import ServoCoreModel
 from deltaservo.hdl.regmap import WRITE_EFFECT_CYCLES
 from deltaservo.hdl.safety import ESTOP_RESPONSE_CYCLES
 from deltaservo.hdl.top import ServoCore
-from test_model import Stimulus, compare
 
 
 def _bits(rm, name, word, *fields):
@@ -34,13 +35,13 @@ def test_drive_is_off_from_reset_on_after_arm_and_a_fresh_set_and_clear_alone_ne
     c = _commit(st, init_cycles(3, 0), [8000, -8000, 16000])  # applied (immediate), not armed
     st.read(c + 20, "STATUS")
     arm = st.pulse(c + 40, "arm")
-    c = _commit(st, arm + 10, [9000, -9000, 17000])    # the fresh set: drives on
+    c = _commit(st, arm + 10, [9000, -9000, 17000])  # the fresh set: drives on
     on_read = st.read(c + 10, "STATUS")
     press = on_read + 1500
     st.estop(press, 0)
     st.estop(press + 30, 1)
     clear = st.pulse(press + 100, "clear_faults")
-    c = _commit(st, clear + 10, [1000, 2000, 3000])    # a commit after the clear: still off
+    c = _commit(st, clear + 10, [1000, 2000, 3000])  # a commit after the clear: still off
     st.read(c + 10, "STATUS")
     arm2 = st.pulse(c + 600, "arm")
     c = _commit(st, arm2 + 10, [-1000, -2000, -3000])
@@ -55,8 +56,7 @@ def test_drive_is_off_from_reset_on_after_arm_and_a_fresh_set_and_clear_alone_ne
     assert ch[2][0] == press + ESTOP_RESPONSE_CYCLES
     # nothing reached the DAC while off: only 0 V until the armed set, then 0 V at the fault
     codes = [u.codes for u in model.dac_updates]
-    assert codes == [(0, 0, 0), (0, 0, 0), (9000, -9000, 17000), (0, 0, 0), (0, 0, 0),
-                     (-1000, -2000, -3000)]
+    assert codes == [(0, 0, 0), (0, 0, 0), (9000, -9000, 17000), (0, 0, 0), (0, 0, 0), (-1000, -2000, -3000)]
 
 
 def test_clock_watchdog_trips_with_the_firmware_stopped_from_reset_and_a_lock_keeps_it():

@@ -6,12 +6,12 @@ the period (j counted from period_start); duty is sampled at the middle of a per
 the next one.
 """
 
-from functools import lru_cache
+from functools import cache
 
 import pytest
+from amaranth_trace import run_trace
 
 from deltaservo.hdl.pwm import CenterAlignedPwm, PwmConfigError, min_top_cycles
-from amaranth_trace import run_trace, sample
 
 PINS = ("pwm_h", "pwm_l", "dir", "period_start")
 
@@ -19,8 +19,13 @@ PINS = ("pwm_h", "pwm_l", "dir", "period_start")
 def run_pwm(n_cycles, stimulus, n_channels=3):
     """``stimulus(cycle) -> {input: value}`` (``duty`` as a list); return per-cycle pins."""
     dut = CenterAlignedPwm(n_channels)
-    return run_trace(dut, n_cycles, stimulus, lambda ctx: tuple(ctx.get(getattr(dut, n)) for n in PINS),
-                     clock_period_s=20e-9)
+    return run_trace(
+        dut,
+        n_cycles,
+        stimulus,
+        lambda ctx: tuple(ctx.get(getattr(dut, n)) for n in PINS),
+        clock_period_s=20e-9,
+    )
 
 
 def constant(**inputs):
@@ -48,17 +53,20 @@ def high_window(duty, top):
 
 def settled(trace, top, skip=3):
     """Periods after the start-up ones (2-clock periods after reset, then the first full ones)."""
-    starts, ps = periods(trace)
+    _starts, ps = periods(trace)
     full = [p for p in ps if len(p) == 2 * top]
     return full[skip:]
 
 
-@pytest.mark.parametrize("top, duties", [
-    (52, [16384, -32768, 1]),             # minimum top for 3 channels; 50 %, 100 %, below 1 LSB
-    (77, [32767, -631, 425]),             # 631·77/2**15 = 1.48 → 1, 425·77/2**15 = 0.9987 → 0
-    (300, [-1093, 1092, -12345]),         # 1093·300/2**15 = 10.007 → 10, 1092 → 9.998 → 9
-    (1000, [0, -32767, 20000]),
-])
+@pytest.mark.parametrize(
+    "top, duties",
+    [
+        (52, [16384, -32768, 1]),  # minimum top for 3 channels; 50 %, 100 %, below 1 LSB
+        (77, [32767, -631, 425]),  # 631·77/2**15 = 1.48 → 1, 425·77/2**15 = 0.9987 → 0
+        (300, [-1093, 1092, -12345]),  # 1093·300/2**15 = 10.007 → 10, 1092 → 9.998 → 9
+        (1000, [0, -32767, 20000]),
+    ],
+)
 def test_high_clocks_per_period_are_twice_the_floor_compare_over_many_periods(top, duties):
     n_periods = 2 + max(2, 2000 // (2 * top))
     trace = run_pwm(2 * top * n_periods + 120, constant(top_cycles=top, duty=duties))
@@ -72,7 +80,7 @@ def test_high_clocks_per_period_are_twice_the_floor_compare_over_many_periods(to
 def test_every_period_lasts_two_top_clocks_and_all_pulses_are_centred_on_its_middle():
     top, duties = 101, [5000, -20000, 31000]
     trace = run_pwm(2 * top * 6, constant(top_cycles=top, duty=duties))
-    starts, ps = periods(trace)
+    starts, _ps = periods(trace)
     assert [b - a for a, b in zip(starts[-5:], starts[-4:])] == [2 * top] * 4
     for p in settled(trace, top, skip=1):
         for i, d in enumerate(duties):
@@ -82,7 +90,7 @@ def test_every_period_lasts_two_top_clocks_and_all_pulses_are_centred_on_its_mid
             assert high[0] + high[-1] == 2 * top - 1  # centre at top - 1/2 for every channel
 
 
-@lru_cache(maxsize=None)
+@cache
 def long_period_starts(top, n_cycles):
     """period_start cycles of full-length periods (they do not depend on duty or mode)."""
     trace = run_pwm(n_cycles, constant(top_cycles=top))
@@ -96,9 +104,15 @@ def pulse_windows(trace, start, top, n_channels=3):
 
 # Duty is sampled in the clock the counter turns: cycle s + top - 2 for the period starting
 # (period_start) at s, i.e. top + 2 clocks before the next period starts.
-@pytest.mark.parametrize("offset, first_new", [
-    (lambda t: t // 2, 1), (lambda t: t - 2, 1), (lambda t: t - 1, 2), (lambda t: 3 * t // 2, 2),
-])
+@pytest.mark.parametrize(
+    "offset, first_new",
+    [
+        (lambda t: t // 2, 1),
+        (lambda t: t - 2, 1),
+        (lambda t: t - 1, 2),
+        (lambda t: 3 * t // 2, 2),
+    ],
+)
 def test_duty_change_mid_period_never_alters_the_running_period(offset, first_new):
     # Long pulses that the new duties would cut short (and one they would stretch), so a load
     # anywhere but at the boundary would show in the running period.
@@ -156,19 +170,21 @@ def test_sign_magnitude_mode_dir_is_the_sign_for_whole_periods_and_pwm_l_stays_l
 def test_complementary_mode_both_low_exactly_deadtime_after_each_edge_and_never_both_high(deadtime):
     top, duties = 90, [20000, -32768, 0]
     trace = run_pwm(2 * top * 6, constant(top_cycles=top, duty=duties, mode=1, deadtime_cycles=deadtime))
-    assert not any(h & l for h, l, _, _ in trace)
+    assert not any(h & lo for h, lo, _, _ in trace)
     for p in settled(trace, top, skip=1):
         for i, d in enumerate(duties):
             c = compare(d, top)
             ideal = [int(j in high_window(d, top)) for j in range(2 * top)]
             # rising edges delayed by the dead time: the ideal level must have held that long
             exp_h = [int(ideal[j] and (c == top or j - (top - c) >= deadtime)) for j in range(2 * top)]
-            exp_l = [int(not ideal[j] and (c == 0 or j < top - c or j - (top + c) >= deadtime))
-                     for j in range(2 * top)]
+            exp_l = [
+                int(not ideal[j] and (c == 0 or j < top - c or j - (top + c) >= deadtime))
+                for j in range(2 * top)
+            ]
             assert [bit(h, i) for h, _, _ in p] == exp_h
-            assert [bit(l, i) for _, l, _ in p] == exp_l
+            assert [bit(lo, i) for _, lo, _ in p] == exp_l
             if 0 < c < top:
-                assert sum(1 for h, l, _ in p if not bit(h, i) and not bit(l, i)) == 2 * deadtime
+                assert sum(1 for h, lo, _ in p if not bit(h, i) and not bit(lo, i)) == 2 * deadtime
 
 
 def test_safe_forces_every_output_low_on_one_clock_and_resumes_at_a_period_start():
@@ -184,7 +200,7 @@ def test_safe_forces_every_output_low_on_one_clock_and_resumes_at_a_period_start
 
     trace = run_pwm(n_cycles, stimulus)
     assert trace[t_safe][0] == 0b111 and trace[t_safe][2] == 0b111  # all high up to the edge
-    assert all(pins[:3] == (0, 0, 0) for pins in trace[t_safe + 1:t_release + 1])
+    assert all(pins[:3] == (0, 0, 0) for pins in trace[t_safe + 1 : t_release + 1])
     resume = starts[3]
     assert all(pins[:3] == (0, 0, 0) for pins in trace[t_release:resume])
     reference = run_pwm(n_cycles, lambda c: {"top_cycles": top, "duty": duties, "mode": 0})
@@ -239,13 +255,15 @@ def test_an_active_low_pair_is_the_inverse_of_the_active_high_pair_and_off_high_
 
     def run(mask):
         dut = CenterAlignedPwm(3, active_low=mask)
-        return run_trace(dut, 3400, stim, lambda ctx: tuple(ctx.get(getattr(dut, n)) for n in PINS),
-                         clock_period_s=20e-9)
+        return run_trace(
+            dut, 3400, stim, lambda ctx: tuple(ctx.get(getattr(dut, n)) for n in PINS), clock_period_s=20e-9
+        )
 
     high, low = run(0), run(0b101)
     assert low[0][:2] == (0b101, 0b101)  # off = 1 on the active-low pairs from reset
-    assert all(lo[0] == hi[0] ^ 0b101 and lo[1] == hi[1] ^ 0b101 and lo[2:] == hi[2:]
-               for hi, lo in zip(high, low))
+    assert all(
+        lo[0] == hi[0] ^ 0b101 and lo[1] == hi[1] ^ 0b101 and lo[2:] == hi[2:] for hi, lo in zip(high, low)
+    )
     assert any(hi[0] & 1 for hi in high[:2500])  # the pair did switch
     assert all(lo[0] == lo[1] == 0b101 for lo in low[2502:2600])  # safe: every pair off
 

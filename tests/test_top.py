@@ -65,7 +65,9 @@ def dac_monitor(core, updates, j=0):
         bits, frames = [], {}
         while True:
             await ctx.tick()
-            now = {k: ctx.get(getattr(core, "dac_" + k)) >> j & 1 for k in ("sclk", "sdin", "sync_n", "ldac_n")}
+            now = {
+                k: ctx.get(getattr(core, "dac_" + k)) >> j & 1 for k in ("sclk", "sdin", "sync_n", "ldac_n")
+            }
             if not now["sync_n"] and prev["sclk"] and not now["sclk"]:
                 bits.append(now["sdin"])
             if now["sync_n"] and not prev["sync_n"]:
@@ -163,7 +165,7 @@ def test_every_axis_is_latched_on_the_same_strobe_edge(core):
             snaps.append(snap)
 
     run(core, tb, background=[encoders])
-    for seq, p0, p1, p2, *edge in snaps[1:]:
+    for _seq, p0, p1, p2, *edge in snaps[1:]:
         assert p0 == -p1 == p2 != 0
         assert edge == [step] * 3
     for before, after in zip(snaps[1:], snaps[2:]):
@@ -207,8 +209,11 @@ def test_commit_through_the_bus_updates_every_dac_channel_in_one_ldac(core):
     assert seen["applied_seq"] == 1  # applied at phase 300 of the first period (strobe 1)
     # the init's 0 V update after reset, then one per commit
     assert seen["updates_before_second_commit"] == 2
-    assert updates == [{a: 0 for a in range(3)}, {a: dac_code(v) for a, v in first.items()},
-                       {a: dac_code(v) for a, v in second.items()}]
+    assert updates == [
+        dict.fromkeys(range(3), 0),
+        {a: dac_code(v) for a, v in first.items()},
+        {a: dac_code(v) for a, v in second.items()},
+    ]
     assert seen["dir"] == 0b010  # sign of the active commands on the DIR pins
 
 
@@ -262,9 +267,13 @@ def test_estop_forces_pwm_low_drive_off_and_dac_to_zero_volts(core):
     assert seen["pwm_after_clear"] == 0
     assert seen["commit_alone"] == 1 and seen["armed_commit"] == 0
     # the shadows still hold 16384 at the lone commit, but it is sent as 0 V (drive off)
-    assert updates == [{a: 0 for a in range(3)},  # the init's 0 V update after reset
-                       {a: dac_code(16384) for a in range(3)}, {a: 0 for a in range(3)},
-                       {a: 0 for a in range(3)}, {a: dac_code(-8192) for a in range(3)}]
+    assert updates == [
+        dict.fromkeys(range(3), 0),  # the init's 0 V update after reset
+        {a: dac_code(16384) for a in range(3)},
+        dict.fromkeys(range(3), 0),
+        dict.fromkeys(range(3), 0),
+        {a: dac_code(-8192) for a in range(3)},
+    ]
 
 
 def test_watchdog_trips_when_no_commit_is_applied_and_records_the_strobe(core):
@@ -323,10 +332,13 @@ def test_index_arm_bit_arms_only_its_own_axis(core):
     assert seen == [0, 1, 0]
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    ({"n_axes": 0}, "n_axes must be an integer in 1..8, not 0"),
-    ({"output": "spi"}, "output must be one of dac, pwm, both, not 'spi'"),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"n_axes": 0}, "n_axes must be an integer in 1..8, not 0"),
+        ({"output": "spi"}, "output must be one of dac, pwm, both, not 'spi'"),
+    ],
+)
 def test_bad_parameters_raise_one_line_value_errors(kwargs, message):
     with pytest.raises(ValueError, match=message):
         ServoCore(**kwargs)

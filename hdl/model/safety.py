@@ -20,10 +20,28 @@ class SafetyMonitorModel:
     (the ``drive_enable_n`` pin is its inverse).
     """
 
-    __slots__ = ("watchdog_strobes", "missed_strobes", "fed", "fault_watchdog", "fault_estop",
-                 "fault_seq", "safe_before", "estop_events", "next_estop", "next_estop_cycle", "estop_sync",
-                 "last_raw_estop_cycle", "drive_enable_changes", "logged_on", "timeout_cycles",
-                 "timeout_at", "armed", "drive_on", "raw_estop", "estop_filter_cycles")
+    __slots__ = (
+        "watchdog_strobes",
+        "missed_strobes",
+        "fed",
+        "fault_watchdog",
+        "fault_estop",
+        "fault_seq",
+        "safe_before",
+        "estop_events",
+        "next_estop",
+        "next_estop_cycle",
+        "estop_sync",
+        "last_raw_estop_cycle",
+        "drive_enable_changes",
+        "logged_on",
+        "timeout_cycles",
+        "timeout_at",
+        "armed",
+        "drive_on",
+        "raw_estop",
+        "estop_filter_cycles",
+    )
 
     def __init__(self, watchdog_strobes: int, timeout_cycles: int, estop_filter_cycles: int = 0):
         self.watchdog_strobes = watchdog_strobes
@@ -76,8 +94,15 @@ class SafetyMonitorModel:
         """The ``safe`` output in cycle ``now`` (the current cycle)."""
         wd_n = self.watchdog_strobes
         wd_cause = wd_n != 0 and self.missed_strobes >= wd_n
-        return int(bool(self.fault_watchdog or self.fault_estop or wd_cause or now >= self.timeout_at
-                        or not self.estop_sync))
+        return int(
+            bool(
+                self.fault_watchdog
+                or self.fault_estop
+                or wd_cause
+                or now >= self.timeout_at
+                or not self.estop_sync
+            )
+        )
 
     def next_event(self, now: int) -> float:
         """The first cycle >= ``now`` in which a step changes something (NEVER: none), given

@@ -30,10 +30,13 @@ def icarus_dac(cosim_cache):
     return build(BuildConfig(output="dac", simulator="icarus"), cosim_cache)
 
 
-def test_drive_enable_stays_low_after_reset_with_no_firmware_and_the_clock_watchdog_trips(icarus_dac, tmp_path):
+def test_drive_enable_stays_low_after_reset_with_no_firmware_and_the_clock_watchdog_trips(
+    icarus_dac, tmp_path
+):
     timeout = RM.definition("WATCHDOG_TIMEOUT_CYCLES").reset  # counted from reset: 1e6 clocks
-    res = icarus_dac.run("tb_board_safety", tmp_path, {"timeout_cycles": timeout},
-                         testcase="no_firmware_from_reset")
+    res = icarus_dac.run(
+        "tb_board_safety", tmp_path, {"timeout_cycles": timeout}, testcase="no_firmware_from_reset"
+    )
     assert res["during_reset"] == res["at_cycle_0"] == res["initial"] == "0"
     assert res["changes"] == []  # never high, through and after reset
     before, at, after = res["status"]
@@ -46,9 +49,12 @@ def test_drive_enable_stays_low_after_reset_with_no_firmware_and_the_clock_watch
 
 def test_every_dac_channel_is_back_at_0_v_after_a_core_reset(icarus_dac, tmp_path):
     code = round(6.0 / 10.0 * 32768)  # +6 V
-    res = icarus_dac.run("tb_board_safety", tmp_path,
-                         {"code": code, "init_cycles": init_cycles(3, 0) + 10, "settle_cycles": 400},
-                         testcase="dac_zero_after_reset")
+    res = icarus_dac.run(
+        "tb_board_safety",
+        tmp_path,
+        {"code": code, "init_cycles": init_cycles(3, 0) + 10, "settle_cycles": 400},
+        testcase="dac_zero_after_reset",
+    )
     assert res["before"]["dac"] == [code] * 3 and res["before"]["enable"] == 1
     assert command_to_volts(code) == pytest.approx(6.0, abs=1e-3)
     assert res["enable_after_reset"] == 0
@@ -60,10 +66,16 @@ def test_every_dac_channel_is_back_at_0_v_after_a_core_reset(icarus_dac, tmp_pat
 def test_every_table_4_minimum_is_met_at_every_dac_sclk_div_the_map_allows(icarus_dac, tmp_path):
     width = RM.definition("DAC_SCLK_DIV").width
     divs = list(range(1 << width))  # the register takes every 8-bit value
-    res = icarus_dac.run("tb_board_safety", tmp_path,
-                         {"divs": divs, "init_cycles": init_cycles(3, 0) + 10,
-                          "update_cycles": [start_to_ldac_cycles(3, d) + 2 * (d + 1) + 40 for d in divs]},
-                         testcase="dac_timing_sweep")
+    res = icarus_dac.run(
+        "tb_board_safety",
+        tmp_path,
+        {
+            "divs": divs,
+            "init_cycles": init_cycles(3, 0) + 10,
+            "update_cycles": [start_to_ldac_cycles(3, d) + 2 * (d + 1) + 40 for d in divs],
+        },
+        testcase="dac_timing_sweep",
+    )
     assert res["divs_done"] == divs  # one LDAC per DAC_SCLK_DIV value
     assert res["bad_frames"] == 0 and set(res["bits"]) == {24}
     assert len(res["bits"]) == 5 + 3 * len(divs)  # init (2 + 3 frames) and every update
@@ -76,10 +88,19 @@ def test_no_output_returns_after_clear_faults_until_an_arm_and_a_fresh_commit(co
     b = build(BuildConfig(output="both", simulator="icarus"), cosim_cache)
     top = build_register_map(3, 50_000_000, "both").definition("PWM_TOP_CYCLES").reset
     a, bb, c = [12000, -9000, 3000], [20000, 20000, -20000], [-4000, 5000, 16000]
-    res = b.run("tb_board_safety", tmp_path,
-                {"a": a, "b": bb, "c": c, "init_cycles": init_cycles(3, 0) + 10,
-                 "settle_cycles": 3 * top + 400, "window_cycles": 4 * top},
-                testcase="no_output_after_clear")
+    res = b.run(
+        "tb_board_safety",
+        tmp_path,
+        {
+            "a": a,
+            "b": bb,
+            "c": c,
+            "init_cycles": init_cycles(3, 0) + 10,
+            "settle_cycles": 3 * top + 400,
+            "window_cycles": 4 * top,
+        },
+        testcase="no_output_after_clear",
+    )
     s = res["snaps"]
     assert s["armed_a"]["enable"] == 1 and s["armed_a"]["dac"] == a and all(s["armed_a"]["pwm"])
     for name in ("estop", "cleared", "commit_without_arm"):
