@@ -19,7 +19,7 @@ from deltaservo.hdl.prove.bus import BusHarness
 from deltaservo.hdl.prove.decoder import DecoderHarness
 from deltaservo.hdl.prove.runner import ProofResult, ProofToolMissing, find_tools, run_sby
 from deltaservo.hdl.prove.safety import SafetyHarness
-from deltaservo.hdl.prove.timing import CommandHarness, TimebaseHarness
+from deltaservo.hdl.prove.timing import CommandHarness, PwmHarness, TimebaseHarness
 
 __all__ = [
     "Proof",
@@ -114,6 +114,14 @@ PROOFS: tuple[Proof, ...] = (
         _safety("faults_stay_until_cleared"),
         "clear_ignores_cause",
         5,
+    ),
+    Proof(
+        "pwm_off_after_safe",
+        "Every PWM output is at its off level (0, or 1 for an active-low pair) from the clock after "
+        "the PWM core's safe input is high, whatever the duty, mode and dead time.",
+        PwmHarness,
+        "channel2_safe_level_inverted",
+        3,
     ),
     Proof(
         "decoder_moves_one_per_edge",

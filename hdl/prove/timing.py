@@ -1,6 +1,6 @@
-"""Proof harnesses around :class:`~deltaservo.hdl.timebase.SampleTimebase` and
+"""Proof harnesses around :class:`~deltaservo.hdl.timebase.SampleTimebase`,
 :class:`~deltaservo.hdl.command.CommandPath` (built as in ServoCore: ``lookahead=True``, fed by
-the real timebase).
+the real timebase) and :class:`~deltaservo.hdl.pwm.CenterAlignedPwm`.
 
 The strobe period is a free constant of 2..8 clocks (induction then closes within a period; the
 logic does not depend on the width of the value). Every other input is free, except as noted.
@@ -16,9 +16,10 @@ from amaranth.lib import data
 
 from deltaservo.hdl.command import CommandPath
 from deltaservo.hdl.prove.harness import ProofHarness, inner, past
+from deltaservo.hdl.pwm import CenterAlignedPwm
 from deltaservo.hdl.timebase import SampleTimebase
 
-__all__ = ["TimebaseHarness", "CommandHarness", "MAX_PROOF_PERIOD_CYCLES", "PROOF_AXES"]
+__all__ = ["TimebaseHarness", "CommandHarness", "PwmHarness", "MAX_PROOF_PERIOD_CYCLES", "PROOF_AXES"]
 
 #: largest strobe period the proofs range over
 MAX_PROOF_PERIOD_CYCLES = 8
@@ -167,3 +168,31 @@ class CommandHarness(ProofHarness):
             ]
         else:
             m.d.comb += Assert(~cmd.applied | pend_q)
+
+
+class PwmHarness(ProofHarness):
+    """Every PWM output is at its off level (0, or 1 for an active-low pair) from the clock after
+    ``safe`` is high; all inputs free, pair 1 active low."""
+
+    BUGS: ClassVar[dict[str, str]] = {
+        "channel2_safe_level_inverted": "safe drives channel 2's high side to 1 (the active-low off level)",
+    }
+
+    ACTIVE_LOW = 0b010
+
+    def __init__(self, bug: str | None = None):
+        super().__init__(bug)
+        self.inputs: list = []
+
+    def build(self, m: Module, bug: str | None) -> None:
+        pwm = CenterAlignedPwm(PROOF_AXES, active_low=self.ACTIVE_LOW)
+        cm = self.core(m, "pwm", pwm)
+        free = {"top_cycles": 16, "duty": 16 * PROOF_AXES, "mode": 1, "deadtime_cycles": 8, "safe": 1}
+        ins = {k: Signal(w, name=k) for k, w in free.items()}
+        self.inputs += list(ins.values())
+        m.d.comb += [getattr(pwm, k).eq(v) for k, v in ins.items()]
+        if bug == "channel2_safe_level_inverted":
+            with cm.If(pwm.safe):
+                cm.d.sync += pwm.pwm_h[2].eq(1)
+        was_safe = past(m, ins["safe"])
+        m.d.comb += Assert(~was_safe | ((pwm.pwm_h == self.ACTIVE_LOW) & (pwm.pwm_l == self.ACTIVE_LOW)))
