@@ -4,12 +4,10 @@ bitstreams themselves come from bench/bench_boards.py (minutes of place and rout
 from fractions import Fraction
 
 import pytest
-from amaranth.lib import wiring
-from amaranth.lib.wiring import In, Out
 
 from deltaservo.hdl.boards.boards import BOARDS
 from deltaservo.hdl.boards.pll import PllError, ecp5_pll, ice40_pll
-from deltaservo.hdl.boards.top import ROW_PINS, PinsExhausted, pin_plan
+from deltaservo.hdl.boards.top import ROW_PINS, PinsExhausted, make_core, pin_plan
 from deltaservo.sim import cli
 
 
@@ -36,34 +34,16 @@ def test_a_clock_the_pll_cannot_make_names_the_option_and_the_nearest():
         ice40_pll(12_000_000, 41_000_000)
 
 
-class _Core(wiring.Component):
-    """The ports of ServoCore(bus="spi") for n axes and one DAC, PWM optional (no logic)."""
-
-    def __init__(self, n, pwm):
-        members = {
-            "spi_sclk": In(1),
-            "spi_mosi": In(1),
-            "spi_cs_n": In(1),
-            "spi_miso": Out(1),
-            "enc_a": In(n),
-            "enc_b": In(n),
-            "enc_index": In(n),
-            "estop_n": In(1),
-            "dac_sclk": Out(1),
-            "dac_sdin": Out(1),
-            "dac_sync_n": Out(1),
-            "dac_ldac_n": Out(1),
-        }
-        if pwm:
-            members |= {"pwm_h": Out(n), "pwm_l": Out(n), "pwm_dir": Out(n)}
-        members |= {"drive_enable_n": Out(1), "irq": Out(1)}
-        super().__init__(members)
-        self._MustUse__silence = True
+def _core(n, pwm):
+    """The real ServoCore with the SPI host interface (ports only are used: never elaborated)."""
+    core = make_core(n, 48_000_000, "both" if pwm else "dac")
+    core._MustUse__silence = True
+    return core
 
 
 @pytest.mark.parametrize("name,pwm", [("icebreaker", False), ("ulx3s-25f", True)])
 def test_pin_plan_places_every_port_bit_once_on_distinct_pins_in_row_groups(name, pwm):
-    core = _Core(3, pwm)
+    core = _core(3, pwm)
     plan = pin_plan(BOARDS[name], core)
     expected = sum(len(v) for _, _, v in core.signature.flatten(core))
     assert len(plan) == expected == len({u.port for u in plan}) == len({u.package_pin for u in plan})
@@ -75,7 +55,7 @@ def test_pin_plan_places_every_port_bit_once_on_distinct_pins_in_row_groups(name
 
 def test_icebreaker_cannot_fit_three_axes_with_pwm():
     with pytest.raises(PinsExhausted, match="29 pins in 9 rows of 4, icebreaker has 6 rows"):
-        pin_plan(BOARDS["icebreaker"], _Core(3, True))
+        pin_plan(BOARDS["icebreaker"], _core(3, True))
 
 
 @pytest.mark.parametrize(
