@@ -73,3 +73,15 @@ def test_bad_build_options_are_one_line_and_write_nothing(capsys, tmp_path, argv
     err = capsys.readouterr().err
     assert rc == 2 and len(err.strip().splitlines()) == 1 and names in err
     assert not out.exists()
+
+
+def test_missing_synthesis_tool_is_one_line_naming_it_and_the_extra(capsys, tmp_path, monkeypatch):
+    from deltaservo.hdl.boards import build
+
+    monkeypatch.setitem(build._TOOLS, "ice40", ("yosys", "nextpnr-nowhere", "icepack"))
+    out = tmp_path / "board"
+    rc = cli.main(["hdl", "build", "--board", "icebreaker", "-o", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1
+    assert "yowasp-nextpnr-nowhere not found" in err and "pip install -e .[synth]" in err
+    assert not out.exists()
