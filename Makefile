@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= out
 
-.PHONY: setup sysdeps demo lint test test-fast clean
+.PHONY: setup sysdeps demo lint test test-fast prove clean
 
 setup: sysdeps $(STAMP)
 
@@ -45,6 +45,10 @@ test: setup
 
 test-fast: setup
 	$(PY) -m pytest -n 2 -m "not cosim"
+
+# Formal proofs of the cores' properties, each also refuting its mutant (docs/proofs.md).
+prove: setup
+	$(VENV)/bin/deltaservo hdl prove --mutants -o build/prove
 
 clean:
 	rm -rf $(VENV) $(OUT) build dist *.egg-info
