@@ -189,7 +189,8 @@ class BoardTop(Elaboratable):
                 i_ENCLKOP=0,
                 o_LOCK=lock,
             )
-        platform.add_clock_constraint(cd_sync.clk, self.clk_hz)
+        # nextpnr derives the core clock's constraint from the oscillator pin's through the PLL
+        # (a constraint on cd_sync.clk would be named after a core net nextpnr does not find)
         # reset: asserted at once while the PLL is unlocked or the button is pressed, released
         # synchronously two clocks after both are gone
         button = platform.request(*b.reset)
