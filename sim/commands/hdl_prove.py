@@ -29,8 +29,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "-o",
         "--out",
-        default="prove-out",
-        help="folder for proofs.md and the counterexample VCDs (default prove-out)",
+        default="build/prove",
+        help="folder for proofs.md and the counterexample VCDs (default build/prove)",
     )
 
 
