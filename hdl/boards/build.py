@@ -8,12 +8,14 @@ critical-path report) and ``report.json`` (nextpnr's machine-readable report).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
 import subprocess
 import sys
 import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -118,6 +120,25 @@ def _timing_text(log: str, report: dict, clk_hz: int) -> str:
     return "\n".join(head + [""] + keep) + "\n"
 
 
+@contextlib.contextmanager
+def _quiet(log: Path) -> Iterator[None]:
+    """The flow's tools print to the process's own stdout/stderr: into ``log`` instead, so a
+    failure is the one line this module raises."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = os.dup(1), os.dup(2)
+    with open(log, "w") as f:
+        os.dup2(f.fileno(), 1)
+        os.dup2(f.fileno(), 2)
+        try:
+            yield
+        finally:
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            os.close(saved[0])
+            os.close(saved[1])
+
+
 def build(board: Board, top: BoardTop, out: str, env: dict[str, str], *, seed: int = 1) -> BuildResult:
     """Synthesise, place and route ``top``; write the products to ``out`` only if timing is met."""
     from deltaservo.common import StagedOutput
@@ -131,7 +152,8 @@ def build(board: Board, top: BoardTop, out: str, env: dict[str, str], *, seed: i
     with tempfile.TemporaryDirectory(prefix="deltaservo-board-") as tmp:
         run_env = dict(os.environ) | env
         try:
-            plan.execute_local(tmp, env=run_env)
+            with _quiet(Path(tmp) / "flow.log"):
+                plan.execute_local(tmp, env=run_env)
         except subprocess.CalledProcessError as exc:  # name the tool's last words
             log = ""
             for f in (f"{NAME}.tim", f"{NAME}.rpt"):
