@@ -111,7 +111,7 @@ def test_the_howto_latency_table_is_the_one_the_constants_give():
 @pytest.mark.parametrize("clk_hz", [50_000_000, 100_000_000])
 def test_the_model_backend_observes_the_latencies_of_the_table(clk_hz):
     """The LDAC cycles of a model-backend run, strobe by strobe, equal sim/latency.py's figure;
-    the PWM's compare loads fall inside its range, at the 5034 clocks docs/howto.md states."""
+    the PWM's compare loads fall inside its range, at the clocks docs/howto.md states."""
     import dataclasses
 
     from deltaservo.sim.experiments import EXPERIMENTS
@@ -130,6 +130,16 @@ def test_the_model_backend_observes_the_latencies_of_the_table(clk_hz):
     r = run_model_with(exp, "mdds", p, fpga_factory=port)
     t0, period = r.meta.t0_cycles, clk_hz // p.timing.control_rate_hz
     lat = latency(p.build, 1000.0, DEFAULT_APPLY_DELAY_CYCLES)
-    assert {(c - t0) % period for c in r.meta.ldac_cycles if c > t0} == {lat.dac_ldac_cycles}
+    # the first period also holds the power-up sequence's 0 V load (docs/hdl.md, power-up), whose
+    # LDAC is no command's: the claim is on the command updates, from the second strobe on
+    first_update = t0 + lat.dac_ldac_cycles
+    assert first_update in r.meta.ldac_cycles
+    assert all(
+        c < first_update for c in r.meta.ldac_cycles if t0 < c and (c - t0) % period != lat.dac_ldac_cycles
+    )
+    assert {(c - t0) % period for c in r.meta.ldac_cycles if c > t0 + period} == {lat.dac_ldac_cycles}
     loads = {(ld.cycle - t0) % period for ld in ports[0].model.pwm_loads if ld.cycle > t0 + period}
-    assert loads == {5034} and lat.pwm_min_cycles <= 5034 <= lat.pwm_max_cycles
+    import re
+
+    stated = int(re.search(r"PWM of both builds loads (\d+) clocks", _text(ROOT / "docs" / "howto.md"))[1])
+    assert loads == {stated} and lat.pwm_min_cycles <= stated <= lat.pwm_max_cycles
