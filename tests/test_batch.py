@@ -31,7 +31,7 @@ def test_pid_in_a_batch_gives_the_counts_of_single_runs():
     # PID is smooth: last-bit differences of tanh cannot flip an encoder count here
     batch = run_batch(EXP, "pid-tuned", VARIANTS)
     for i, p in enumerate(VARIANTS):
-        single = run_float(EXP, "pid-tuned", p)
+        single = run_float(EXP, "pid-tuned", p, estimator="backdiff")  # the batch backend's estimator
         assert np.array_equal(batch.counts[i], single.counts)
         assert np.array_equal(batch.u_v[i], single.u_v)
         assert batch.errors[i] == ""
@@ -42,7 +42,7 @@ def test_mdds_in_a_batch_gives_every_metric_of_single_runs_within_1_percent():
     # (numpy's tanh is not math.tanh), so its runs need not be identical: metrics within 1 %
     batch = run_batch(EXP, "mdds", VARIANTS)
     for i, p in enumerate(VARIANTS):
-        single = run_float(EXP, "mdds", p)
+        single = run_float(EXP, "mdds", p, estimator="backdiff")
         b_run = dataclasses.replace(single, theta_rad=batch.counts[i] / p.counts_per_rad, u_v=batch.u_v[i])
         got, want = report.summarize(b_run, p), report.summarize(single, p)
         for jb, js in zip(got["joints"], want["joints"]):
@@ -60,7 +60,9 @@ def test_laws_stepped_as_arrays_give_the_commands_of_the_scalar_laws(ctrl):
 
     exp = EXPERIMENTS["step"]
     refs = [reference_track(exp, p) for p in VARIANTS]
-    laws = [controllers.build(ctrl, exp, p, r.theta0_rad) for p, r in zip(VARIANTS, refs)]
+    laws = [
+        controllers.build(ctrl, exp, p, r.theta0_rad, estimator="backdiff") for p, r in zip(VARIANTS, refs)
+    ]
     cpr = np.array([[p.counts_per_rad] for p in VARIANTS])
     vector = _vector_control(laws, refs, cpr)
     scalar = [float_control(row, r, p.counts_per_rad) for row, r, p in zip(laws, refs, VARIANTS)]

@@ -17,7 +17,11 @@ def test_fpga_model_benchmark_workload_runs_every_period_with_its_bus_traffic():
     bench = _load("bench_fpga_model")
     _, n_edges, model = bench.run(0.02, 2e4)
     assert n_edges > 0
-    assert len(model.dac_updates) == 20  # one commit applied, one DAC update per 1 kHz period
+    # the power-up sequence's 0 V load (all codes 0, before the first strobe's update), then one
+    # DAC update per 1 kHz period
+    first, *periodic = model.dac_updates
+    assert first.codes == (0, 0, 0) and first.ldac_cycle < periodic[0].start_cycle
+    assert len(periodic) == 20
 
 
 def _step(kind, delay, to_cell, to_port, from_port="O"):

@@ -76,7 +76,7 @@ def test_ctc_loses_its_edge_when_the_payload_differs_from_its_model():
     heavy = nominal.with_overrides({"masses": {"payload_kg": 0.5}})
     exp = EXPERIMENTS["trajectory"]
     s = Schedule.build(exp, heavy)
-    laws = controllers.build("ctc", exp, nominal, s.ref.theta0_rad)
+    laws = controllers.build("ctc", exp, nominal, s.ref.theta0_rad, estimator="backdiff")
     log = FloatBackend(s.plant, heavy.timing.plant_steps_per_control, 0, s.encoder_counts).run(
         s.n_samples, float_control(laws, s.ref, heavy.counts_per_rad)
     )

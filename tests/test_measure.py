@@ -128,7 +128,9 @@ def test_model_backend_feeds_each_law_the_estimator_its_float_design_names(contr
     from deltaservo.sim.model_loop import build_axis_controllers
     from deltaservo.sim.params import RobotParams
 
-    axes, _ = build_axis_controllers(controller, EXPERIMENTS["trajectory"], RobotParams(), [5, -6, 7])
+    axes, _ = build_axis_controllers(
+        controller, EXPERIMENTS["trajectory"], RobotParams(), [5, -6, 7], estimator="backdiff"
+    )
     for a, counts0 in zip(axes, (5, -6, 7)):
         assert a.estimator.name == "backdiff" and a.estimator.registers == ("POSITION",)
         assert a.law.meas_formats == a.estimator.formats

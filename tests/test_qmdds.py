@@ -194,8 +194,8 @@ def runs():
     for exp in ("step", "trajectory"):
         ref = reference_track(EXPERIMENTS[exp], p)
         for name in ("mdds", "mdds-literal"):
-            run = loop.run_float(EXPERIMENTS[exp], name, p)
-            laws = controllers.build(name, EXPERIMENTS[exp], p, ref.theta0_rad)
+            run = loop.run_float(EXPERIMENTS[exp], name, p, estimator="backdiff")
+            laws = controllers.build(name, EXPERIMENTS[exp], p, ref.theta0_rad, estimator="backdiff")
             out[exp, name] = (p, ref, run, laws)
     return out
 

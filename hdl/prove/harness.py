@@ -49,6 +49,9 @@ class ProofHarness(Elaboratable):
     BUGS: ClassVar[dict[str, str]] = {}
 
     def __init__(self, bug: str | None = None):
+        # a harness built but not elaborated is a proof not run (unknown bug, missing tools), not a
+        # design left unconnected: no UnusedElaboratable warning at its collection
+        self._MustUse__used = True
         if bug is not None and bug not in self.BUGS:
             raise UnknownBug(f"unknown bug {bug!r} for {type(self).__name__}")
         self.bug = bug
