@@ -44,9 +44,10 @@ def run(args) -> int:
     if output not in OUTPUT_KINDS:
         raise ValueError(f"--output must be one of {', '.join(OUTPUT_KINDS)}, not {output!r}")
     (ice40_pll if b.family == "ice40" else ecp5_pll)(b.osc_hz, clk_hz)  # before building anything
+    env = check_tools(b)  # after the options (a bad one is named even without the synth extra), before
+    # any core exists (one not elaborated would warn UnusedElaboratable)
     core = make_core(args.axes, clk_hz, output)
     top = BoardTop(b, core, clk_hz)  # the PLL setting and the pins, checked here
-    env = check_tools(b)  # after the options: a bad option is named even without the synth extra
     check_output_folder(args.out)
     print(
         f"{b.name}: {args.axes} axes ({output}) at {clk_hz / 1e6:g} MHz; synthesis and place and route "
